@@ -1,0 +1,289 @@
+"""Typed, validated configuration: frozen dataclasses, YAML presets in `configs/`, dotted overrides.
+
+Every field carries its unit and allowed values in `metadata`; `load_config` and `validate` are the
+one validator shared by the CLI, notebooks and tests. A bad key or value raises `ConfigError`
+naming the field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import pathlib
+from typing import Any, Sequence
+
+import yaml
+
+CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent / "configs"
+
+
+class ConfigError(ValueError):
+    """A configuration key or value is not allowed (message names field, value, allowed)."""
+
+
+def _f(default, doc: str, lo=None, hi=None, lo_open=False, hi_open=False, choices=None):
+    """A dataclass field with documentation and an allowed range or set of choices."""
+    return dataclasses.field(
+        default=default,
+        metadata=dict(doc=doc, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Physics timing and MJX solver settings (static: changing them recompiles)."""
+
+    sim_dt: float = _f(0.005, "physics timestep [s]", 1e-4, 0.05)
+    ctrl_dt: float = _f(0.1, "control interval: one env step, one action [s]; a multiple of sim_dt", 1e-3, 5.0)
+    solver: str = _f("newton", "MuJoCo constraint solver", choices=("newton", "cg"))
+    iterations: int = _f(2, "constraint solver iterations (1 is needed for jax.grad; 1 is unstable for this robot in C MuJoCo)", 1, 100)
+    ls_iterations: int = _f(4, "solver line-search iterations", 1, 100)
+    integrator: str = _f("implicitfast", "MuJoCo integrator", choices=("implicitfast", "euler"))
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotConfig:
+    """Salamander geometry, masses and PD servo gains (docs/model.md has the full table)."""
+
+    link_mass: float = _f(0.5, "mass of each of the 7 body links [kg]", 0.0, 100.0, lo_open=True)
+    limb_mass: float = _f(0.1, "mass of each of the 4 limbs [kg]", 0.0, 10.0, lo_open=True)
+    limb_length: float = _f(0.10, "girdle axis to foot centre [m]", 0.02, 0.5)
+    body_kp: float = _f(30.0, "body joint servo stiffness [N m / rad]", 0.0, 1e4, lo_open=True)
+    body_kv: float = _f(0.5, "body joint servo damping [N m s / rad]", 0.0, 1e3)
+    body_torque: float = _f(10.0, "body joint torque limit [N m]", 0.0, 1e4, lo_open=True)
+    limb_kp: float = _f(20.0, "limb joint servo stiffness [N m / rad]", 0.0, 1e4, lo_open=True)
+    limb_kv: float = _f(0.3, "limb joint servo damping [N m s / rad]", 0.0, 1e3)
+    limb_torque: float = _f(6.0, "limb joint torque limit [N m]", 0.0, 1e4, lo_open=True)
+    armature: float = _f(0.002, "body joint armature (reflected rotor inertia) [kg m^2]", 0.0, 10.0)
+    limb_armature: float = _f(0.02, "limb joint armature (reflected inertia of the geared limb servo) [kg m^2]", 0.0, 10.0)
+    joint_damping: float = _f(0.05, "passive joint damping [N m s / rad]", 0.0, 100.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class CPGConfig:
+    """Drive saturation and integration of the Ijspeert (2007) CPG (docs: shared cpg.md)."""
+
+    body_d_low: float = _f(1.0, "body oscillators silent below this drive", 0.0, 10.0)
+    body_d_high: float = _f(5.0, "body oscillators silent above this drive", 0.0, 10.0)
+    limb_d_low: float = _f(1.0, "limb oscillators silent below this drive", 0.0, 10.0)
+    limb_d_high: float = _f(3.5, "limb oscillators silent above this drive (Ijspeert: 3; Table 1 walks at 3.01)", 0.0, 10.0)
+    saturation: str = _f("smooth", "gate rule outside [d_low, d_high]: smooth sigmoid or hard step",
+                         choices=("smooth", "hard"))
+    gate_width: float = _f(0.02, "width of the smooth saturation gate [drive units]", 0.0, 1.0, lo_open=True)
+    integrator: str = _f("rk4", "ODE integrator, one step per physics substep", choices=("rk4", "euler"))
+    limb_gain: float = _f(1.0, "g of eq. (8): limb setpoint = g * theta", 0.0, 10.0, lo_open=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class TerrainConfig:
+    """Firm ground, then mud along +y (docs/terrain.md). Every field may differ per env."""
+
+    mud_start: float = _f(2.0, "distance from the start line where mud begins [m] (negative: start in mud)", -1000.0, 1000.0)
+    mud_end: float = _f(6.0, "distance from the start line where mud ends [m] (past the target)", -1000.0, 1000.0)
+    transition_width: float = _f(0.1, "length scale of the smooth ground-to-mud blend [m]", 0.0, 5.0, lo_open=True)
+    ground_friction: float = _f(1.0, "Coulomb friction coefficient on firm ground [-]", 0.0, 5.0)
+    mud_friction: float = _f(0.3, "Coulomb friction coefficient in mud [-]", 0.0, 5.0)
+    ground_stiffness: float = _f(2.0e4, "contact stiffness on firm ground (MuJoCo direct solref) [1/s^2]", 1.0, 1e7)
+    ground_damping: float = _f(300.0, "contact damping on firm ground (direct solref) [1/s]", 0.0, 1e5)
+    mud_stiffness: float = _f(800.0, "contact stiffness in mud: lower = deeper, load-dependent sinkage [1/s^2]", 1.0, 1e7)
+    mud_damping: float = _f(100.0, "contact damping in mud (direct solref) [1/s]", 0.0, 1e5)
+    mud_limb_damping: float = _f(8.0, "resistance of mud to a limb sweeping through it, as joint damping (implicit) [N m s / rad]", 0.0, 1e3)
+    mud_drag_normal: float = _f(80.0, "mud resistance across a body link (and vertical) [N s / m]", 0.0, 1e3)
+    mud_drag_tangential: float = _f(25.0, "mud resistance along a body link [N s / m]", 0.0, 1e3)
+    mud_drag_foot: float = _f(5.0, "isotropic mud resistance on each foot [N s / m]", 0.0, 1e3)
+    mud_depth: float = _f(0.04, "depth of the mud layer: parts lower than this feel drag [m]", 0.0, 1.0, lo_open=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskConfig:
+    """Course, target and episode end conditions (Sect. 3.3, 4)."""
+
+    target_distance: float = _f(4.0, "target on +y this far from the start line [m]", 0.1, 1000.0)
+    course_half_width: float = _f(1.5, "episode ends if |x| of the girdle midpoint exceeds this [m]", 0.1, 100.0)
+    behind_limit: float = _f(1.0, "episode ends if the robot goes this far behind the start line [m]", 0.0, 100.0)
+    episode_length_s: float = _f(60.0, "time limit of an episode (truncation, not termination) [s]", 0.1, 1e5)
+    max_speed: float = _f(50.0, "any |qvel| above this counts as an exploding state [rad/s or m/s]", 1.0, 1e6)
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """The whole configuration of a salamander_mjx run."""
+
+    sim: SimConfig = dataclasses.field(default_factory=SimConfig)
+    robot: RobotConfig = dataclasses.field(default_factory=RobotConfig)
+    cpg: CPGConfig = dataclasses.field(default_factory=CPGConfig)
+    terrain: TerrainConfig = dataclasses.field(default_factory=TerrainConfig)
+    task: TaskConfig = dataclasses.field(default_factory=TaskConfig)
+    seed: int = _f(0, "master random seed", 0, 2**31 - 1)
+
+    @property
+    def n_substeps(self) -> int:
+        """Physics substeps per control step, round(ctrl_dt / sim_dt)."""
+        return int(round(self.sim.ctrl_dt / self.sim.sim_dt))
+
+
+def _allowed(meta: dict, ftype) -> str:
+    if meta.get("choices"):
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    lo, hi = meta.get("lo"), meta.get("hi")
+    lb = "(" if meta.get("lo_open") else "["
+    rb = ")" if meta.get("hi_open") else "]"
+    return f"a {ftype.__name__} in {lb}{lo}, {hi}{rb}"
+
+
+def _check_value(name: str, value: Any, ftype, meta: dict) -> Any:
+    """Return `value` coerced to `ftype`, or raise ConfigError naming field, value and allowed."""
+    allowed = _allowed(meta, ftype)
+    if ftype is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{name}={value!r}: wrong type {type(value).__name__}; allowed: {allowed}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{name}={value!r}: not finite; allowed: {allowed}")
+    elif ftype is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name}={value!r}: wrong type {type(value).__name__}; allowed: {allowed}")
+    elif ftype is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}={value!r}: wrong type {type(value).__name__}; allowed: {allowed}")
+    elif ftype is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}={value!r}: wrong type {type(value).__name__}; allowed: true or false")
+    if meta.get("choices") is not None and value not in meta["choices"]:
+        raise ConfigError(f"{name}={value!r}: not allowed; allowed: {allowed}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+        raise ConfigError(f"{name}={value!r}: out of range; allowed: {allowed}")
+    if hi is not None and (value > hi or (meta.get("hi_open") and value == hi)):
+        raise ConfigError(f"{name}={value!r}: out of range; allowed: {allowed}")
+    return value
+
+
+_TYPES = {"float": float, "int": int, "str": str, "bool": bool}
+
+
+def _field_type(f: dataclasses.Field):
+    t = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    return _TYPES.get(t)
+
+
+def _build(cls, data: dict, prefix: str):
+    """Build dataclass `cls` from a (possibly partial) nested dict, validating every leaf."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix.rstrip('.') or 'config'}={data!r}: expected a mapping of fields")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            hint = difflib.get_close_matches(key, list(fields), n=1)
+            did = f'; did you mean "{prefix}{hint[0]}"?' if hint else ""
+            raise ConfigError(
+                f"unknown config key {prefix}{key!r}{did} allowed keys under "
+                f"{prefix.rstrip('.') or 'the top level'}: {', '.join(fields)}")
+    kwargs = {}
+    for name, f in fields.items():
+        ftype = _field_type(f)
+        if name in data:
+            if ftype is None:  # a nested section
+                kwargs[name] = _build(f.default_factory, data[name], f"{prefix}{name}.")
+            else:
+                kwargs[name] = _check_value(prefix + name, data[name], ftype, f.metadata)
+    return cls(**kwargs)
+
+
+def _cross_checks(cfg: Config) -> None:
+    s, t, c = cfg.sim, cfg.terrain, cfg.cpg
+    ratio = s.ctrl_dt / s.sim_dt
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise ConfigError(
+            f"sim.ctrl_dt={s.ctrl_dt!r}: must be a whole multiple (>= 1) of sim.sim_dt={s.sim_dt!r}")
+    if t.mud_end <= t.mud_start:
+        raise ConfigError(f"terrain.mud_end={t.mud_end!r}: must be greater than terrain.mud_start={t.mud_start!r}")
+    for part in ("body", "limb"):
+        lo, hi = getattr(c, f"{part}_d_low"), getattr(c, f"{part}_d_high")
+        if hi <= lo:
+            raise ConfigError(f"cpg.{part}_d_high={hi!r}: must be greater than cpg.{part}_d_low={lo!r}")
+
+
+def to_dict(cfg) -> dict:
+    """Nested plain-dict form of a config (for YAML, checkpoints)."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(data: dict) -> Config:
+    """Validated Config from a nested dict (unknown keys and bad values raise ConfigError)."""
+    cfg = _build(Config, data, "")
+    _cross_checks(cfg)
+    return cfg
+
+
+def _parse_override(text: str) -> tuple[list[str], Any]:
+    if "=" not in text:
+        raise ConfigError(f"override {text!r}: expected the form section.field=value")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    try:
+        value = yaml.safe_load(raw) if raw.strip() != "" else None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"override {text!r}: value {raw!r} is not valid YAML ({e})") from None
+    return key.split("."), value
+
+
+def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
+    """Apply `a.b=value` strings to a nested dict (values parsed as YAML scalars)."""
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    for text in overrides:
+        path, value = _parse_override(text)
+        node, cls, prefix = data, Config, ""
+        for depth, part in enumerate(path):
+            fields = {f.name: f for f in dataclasses.fields(cls)}
+            if part not in fields:
+                hint = difflib.get_close_matches(part, list(fields), n=1)
+                did = f'; did you mean "{prefix}{hint[0]}"?' if hint else ""
+                raise ConfigError(f"unknown config key {prefix}{part!r} in override {text!r}{did}")
+            f = fields[part]
+            last = depth == len(path) - 1
+            if _field_type(f) is None:  # section
+                if last:
+                    raise ConfigError(f"override {text!r}: {prefix}{part} is a section, name one of its fields")
+                node = node.setdefault(part, {})
+                cls, prefix = f.default_factory, f"{prefix}{part}."
+            else:
+                if not last:
+                    raise ConfigError(f"override {text!r}: {prefix}{part} is a field, not a section")
+                node[part] = value
+    return data
+
+
+def load_config(name: str = "default", overrides: Sequence[str] = ()) -> Config:
+    """Load preset `configs/<name>.yaml` (or a path to a YAML file) and apply dotted overrides.
+
+    Args:
+      name: preset name in `configs/` or a path to a YAML file.
+      overrides: strings like "terrain.mud_friction=0.3".
+    Returns:
+      The validated, frozen `Config`.
+    Raises:
+      ConfigError: unknown preset, key or bad value (the message names field, value, allowed).
+    """
+    path = pathlib.Path(name)
+    if not path.suffix:
+        path = CONFIG_DIR / f"{name}.yaml"
+    if not path.is_file():
+        presets = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+        raise ConfigError(f"config {name!r}: no such preset or file; presets: {', '.join(presets)}")
+    data = yaml.safe_load(path.read_text()) or {}
+    data = apply_overrides(data, list(overrides))
+    return from_dict(data)
+
+
+def describe(cls=Config, prefix: str = "") -> list[tuple[str, Any, str, str]]:
+    """(dotted name, default, doc, allowed) for every field: used by docs and `--help`."""
+    rows = []
+    for f in dataclasses.fields(cls):
+        ftype = _field_type(f)
+        if ftype is None:
+            rows += describe(f.default_factory, f"{prefix}{f.name}.")
+        else:
+            rows.append((prefix + f.name, f.default, f.metadata["doc"], _allowed(f.metadata, ftype)))
+    return rows

@@ -1,0 +1,188 @@
+"""The salamander Brax env: CPG ODE, PD servos, MJX contact physics and mud in one jitted step.
+
+Observation [7]: one-hot terrain under the girdle midpoint (3: ground, mud, unused), then x, y
+[m] and vx, vy [m/s] of the girdle midpoint (velocity averaged over the control interval).
+Action [26]: the CPG parameters of Table 1 normalized to [-1, 1] (`cpg.from_action`).
+Reward, eq. (11): r = V cos(delta) - V |sin(delta)|, V the speed of the girdle midpoint and delta
+the angle between its direction of motion and the start-to-target direction (+y).
+
+`step` never leaves a non-finite value in an observation or reward: an env whose physics or CPG
+state becomes non-finite or explodes (|qvel| > task.max_speed) is flagged (`info["bad_state"]`),
+terminated and reset in place to the initial state; the other envs are untouched. Ordinary ends
+(target reached, left the course, time limit) set `done` and are reset by the caller (trainer or
+Brax wrapper), as in Brax; the time limit is reported as `info["truncation"]`, not termination.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+from salamander_mjx import constants as C
+from salamander_mjx import cpg, robot, terrain
+from salamander_mjx.config import Config, load_config
+
+OBS_SIZE = 7
+
+
+class SalamanderEnv(Env):
+    """Salamander crossing firm ground into mud towards a target on +y.
+
+    Args:
+      config: a `Config` (default: `load_config("default")`).
+    """
+
+    def __init__(self, config: Config | None = None, **_unused):
+        self.cfg = config if config is not None else load_config("default")
+        self.mj_model: mujoco.MjModel = robot.build_model(self.cfg)
+        self.mjx_model = mjx.put_model(self.mj_model)
+        self.idx = robot.Indices(self.mj_model)
+        self.n_substeps = self.cfg.n_substeps
+        self.ctrl_dt = self.n_substeps * self.cfg.sim.sim_dt
+        self.terrain_default = terrain.TerrainParams.from_config(self.cfg.terrain)
+        mj_data = mujoco.MjData(self.mj_model)
+        mujoco.mj_forward(self.mj_model, mj_data)
+        self.init_qpos = np.array(mj_data.qpos, np.float32)
+        # MJX's own data layout (static contact set), with C's forward kinematics at rest.
+        self._init_data = mjx.make_data(self.mjx_model).replace(
+            qpos=jnp.asarray(mj_data.qpos, jnp.float32),
+            xpos=jnp.asarray(mj_data.xpos, jnp.float32),
+            xipos=jnp.asarray(mj_data.xipos, jnp.float32),
+            geom_xpos=jnp.asarray(mj_data.geom_xpos, jnp.float32),
+            geom_xmat=jnp.asarray(mj_data.geom_xmat.reshape(-1, 3, 3), jnp.float32),
+            xmat=jnp.asarray(mj_data.xmat.reshape(-1, 3, 3), jnp.float32),
+            subtree_com=jnp.asarray(mj_data.subtree_com, jnp.float32),
+        )
+
+    # ----- Brax Env interface -------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return OBS_SIZE
+
+    @property
+    def action_size(self) -> int:
+        return cpg.N_PARAMS
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    @property
+    def dt(self) -> float:
+        """Control interval [s]."""
+        return self.ctrl_dt
+
+    def reset(self, rng: jax.Array, terrain_params: terrain.TerrainParams | None = None) -> State:
+        """Initial state at the start line (deterministic pose; `rng` is kept for the env).
+
+        Args:
+          rng: PRNG key.
+          terrain_params: this env's terrain (default: from the config).
+        """
+        tp = self.terrain_default if terrain_params is None else terrain_params
+        data = self._init_data
+        xy = self._girdle_xy(data)
+        info = {
+            "cpg": cpg.initial_state(),
+            "terrain": tp,
+            "params": jnp.zeros(cpg.N_PARAMS, jnp.float32),
+            "prev_xy": xy,
+            "steps": jnp.int32(0),
+            "truncation": jnp.float32(0.0),
+            "reached": jnp.float32(0.0),
+            "bad_state": jnp.float32(0.0),
+            "rng": rng,
+        }
+        obs = self._obs(tp, xy, jnp.zeros(2, jnp.float32))
+        zero = jnp.float32(0.0)
+        metrics = {"progress": zero, "speed": zero, "in_mud": zero}
+        return State(data, obs, zero, zero, metrics, info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One control interval: n_substeps of (CPG step, servo targets, mud, mjx.step)."""
+        info = state.info
+        tp = info["terrain"]
+        params = cpg.from_action(action)
+        u = cpg.unpack(params, self.cfg.cpg)
+        data, cs = self.integrate(u, tp, state.pipeline_state, info["cpg"], self.n_substeps)
+
+        xy = self._girdle_xy(data)
+        vel = (xy - info["prev_xy"]) / self.ctrl_dt
+        reward = vel[1] - jnp.abs(vel[0])  # eq. (11) with the target direction +y
+        steps = info["steps"] + 1
+
+        bad = ~(_all_finite(data.qpos) & _all_finite(data.qvel) & _all_finite(cs.phase)
+                & _all_finite(cs.amplitude) & _all_finite(cs.amplitude_rate))
+        bad = bad | (jnp.max(jnp.abs(jnp.nan_to_num(data.qvel, nan=jnp.inf))) > self.cfg.task.max_speed)
+        t = self.cfg.task
+        reached = xy[1] >= t.target_distance
+        left = (jnp.abs(xy[0]) > t.course_half_width) | (xy[1] < -t.behind_limit)
+        timeout = steps.astype(jnp.float32) * self.ctrl_dt >= t.episode_length_s - 1e-6
+        terminated = reached | left | bad
+        truncated = timeout & ~terminated
+
+        # Reset a bad env in place: select the initial state leaf by leaf (other envs untouched).
+        fresh = self.reset(info["rng"], tp)
+        pick = lambda a, b: jnp.where(bad, a, b)  # noqa: E731
+        data = jax.tree.map(pick, fresh.pipeline_state, data)
+        cs = jax.tree.map(pick, fresh.info["cpg"], cs)
+        xy = jnp.where(bad, fresh.info["prev_xy"], xy)
+        vel = jnp.where(bad, 0.0, vel)
+        reward = jnp.where(bad, 0.0, reward)
+        obs = self._obs(tp, xy, vel)
+
+        info = {**info, "cpg": cs, "params": params, "prev_xy": xy,
+                "steps": jnp.where(bad, 0, steps).astype(jnp.int32),
+                "truncation": truncated.astype(jnp.float32),
+                "reached": reached.astype(jnp.float32), "bad_state": bad.astype(jnp.float32)}
+        metrics = {"progress": xy[1], "speed": jnp.linalg.norm(vel),
+                   "in_mud": terrain.terrain_kind(tp, xy[1]).astype(jnp.float32)}
+        done = (terminated | truncated).astype(jnp.float32)
+        return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done,
+                             metrics=metrics, info=info)
+
+    # ----- physics -------------------------------------------------------------------------
+    def substep(self, u: cpg.Unpacked, tp: terrain.TerrainParams, data: mjx.Data, cs: cpg.CPGState):
+        """One physics substep: CPG ODE, PD servo targets, terrain contact properties and mud
+        drag (from the kinematics of the previous substep), then `mjx.step`."""
+        dt = self.cfg.sim.sim_dt
+        cs = cpg.step(u, cs, dt, self.cfg.cpg.integrator)
+        data = data.replace(ctrl=self.servo_targets(u, cs, data.qpos),
+                            xfrc_applied=self.mud_forces(tp, data))
+        model = terrain.apply_to_model(self.mjx_model, tp, self.idx, data.geom_xpos, C.FOOT_RADIUS)
+        return mjx.step(model, data), cs
+
+    def integrate(self, u, tp, data, cs, n: int):
+        """`n` substeps in one `lax.scan`; returns (data, cpg state)."""
+        def body(carry, _):
+            return self.substep(u, tp, *carry), None
+        (data, cs), _ = jax.lax.scan(body, (data, cs), None, length=n)
+        return data, cs
+
+    def servo_targets(self, u: cpg.Unpacked, cs: cpg.CPGState, qpos: jax.Array) -> jax.Array:
+        """Actuator targets [10]: body Theta_k (eq. 7), then limb q + wrap(g theta - q) (eq. 8)."""
+        q_limb = qpos[self.idx.limb_qpos]
+        limb = q_limb + cpg.wrap_angle(cpg.limb_phase(cs, self.cfg.cpg.limb_gain) - q_limb)
+        return jnp.concatenate([cpg.body_setpoints(u, cs), limb])
+
+    def mud_forces(self, tp: terrain.TerrainParams, data) -> jax.Array:
+        """Mud drag as xfrc_applied [nbody, 6] for the current kinematics of `data`."""
+        return terrain.mud_forces(tp, data, self.idx, C.LINK_HALF_HEIGHT, C.FOOT_RADIUS)
+
+    # ----- observation ---------------------------------------------------------------------
+    def _girdle_xy(self, data) -> jax.Array:
+        g = self.idx.girdle_bodies
+        return 0.5 * (data.xpos[g[0], :2] + data.xpos[g[1], :2])
+
+    def _obs(self, tp: terrain.TerrainParams, xy: jax.Array, vel: jax.Array) -> jax.Array:
+        kind = terrain.terrain_kind(tp, xy[1])
+        onehot = jax.nn.one_hot(kind, 3, dtype=jnp.float32)  # ground, mud, unused third kind
+        return jnp.concatenate([onehot, xy, vel]).astype(jnp.float32)  # [3 + 2 + 2]
+
+
+def _all_finite(x: jax.Array) -> jax.Array:
+    return jnp.all(jnp.isfinite(x))
