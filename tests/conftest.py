@@ -1,0 +1,39 @@
+"""Test settings: CPU, persistent compilation cache, shared small envs (compiled once)."""
+
+import os
+import pathlib
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
+
+_CACHE = os.environ.get("SALAMANDER_JAX_CACHE", str(pathlib.Path.home() / ".cache" / "salamander_mjx" / "jax"))
+pathlib.Path(_CACHE).mkdir(parents=True, exist_ok=True)
+jax.config.update("jax_compilation_cache_dir", _CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+import salamander_mjx as sm  # noqa: E402
+
+SMALL = ["sim.ctrl_dt=0.02"]  # 4 physics substeps per env step: cheap to compile and run
+
+
+@pytest.fixture(scope="session")
+def small_cfg():
+    return sm.load_config("default", SMALL)
+
+
+@pytest.fixture(scope="session")
+def small_env(small_cfg):
+    return sm.make_env(small_cfg)
+
+
+@pytest.fixture(scope="session")
+def batched_step(small_env):
+    """jit(vmap(env.step)) of the small env, shared by the env tests (one compile)."""
+    return jax.jit(jax.vmap(small_env.step))
+
+
+@pytest.fixture(scope="session")
+def batched_reset(small_env):
+    return jax.jit(jax.vmap(small_env.reset))
