@@ -1,0 +1,128 @@
+"""Env contract: jit/vmap shapes and finiteness, per-env terrain, single trace, NaN isolation."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax import envs
+
+import salamander_mjx as sm
+
+N = 4
+
+
+def _reset(env, batched_reset, **terrain_values):
+    tp = sm.terrain.TerrainParams.from_config(env.cfg.terrain).batched(N, **terrain_values)
+    return batched_reset(jax.random.split(jax.random.PRNGKey(0), N), tp)
+
+
+def _actions(params=None):
+    return jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND if params is None else params), (N, 26))
+
+
+def test_api_sizes_and_registration(small_env):
+    assert small_env.observation_size == 7 and small_env.action_size == 26
+    assert small_env.mj_model.nu == 10 and small_env.mj_model.nbody == 12
+    assert isinstance(envs.get_environment("salamander", config=small_env.cfg), sm.SalamanderEnv)
+
+
+def test_shapes_finite_and_four_mud_frictions_in_one_call(small_env, batched_step, batched_reset):
+    mu = np.array([0.05, 0.3, 0.8, 1.5])
+    s = _reset(small_env, batched_reset, mud_friction=mu, mud_start=np.full(N, -10.0))
+    a = _actions()
+    for _ in range(25):
+        s = batched_step(s, a)
+    assert s.obs.shape == (N, 7) and s.reward.shape == (N,) and s.done.shape == (N,)
+    for leaf in jax.tree.leaves((s.obs, s.reward, s.pipeline_state.qpos, s.pipeline_state.qvel)):
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    np.testing.assert_array_equal(np.asarray(s.info["terrain"].mud_friction), mu.astype(np.float32))
+    np.testing.assert_array_equal(np.asarray(s.obs[:, :3]), np.tile([0.0, 1.0, 0.0], (N, 1)))  # in mud
+    y = np.asarray(s.obs[:, 3:5])
+    assert len({round(float(v), 6) for v in y[:, 1]}) == N  # each friction gives its own motion
+    assert np.all(np.asarray(s.info["bad_state"]) == 0)
+
+
+def test_step_traced_once_reset_and_step_avals_equal(small_env, batched_reset):
+    traces = []
+
+    def f(state, action):
+        traces.append(1)
+        return jax.vmap(small_env.step)(state, action)
+
+    step = jax.jit(f)
+    s0 = _reset(small_env, batched_reset)
+    s1 = step(s0, _actions())
+    s2 = step(s1, _actions())
+    step(s2, _actions())
+    assert len(traces) == 1
+    avals = lambda s: jax.tree.map(lambda x: (x.shape, x.dtype, getattr(x, "weak_type", False)), s)  # noqa: E731
+    assert jax.tree.structure(s0) == jax.tree.structure(s1)
+    assert avals(s0) == avals(s1)
+
+
+def test_reward_is_eq11_of_girdle_velocity(small_env, batched_step, batched_reset):
+    s = _reset(small_env, batched_reset)
+    for _ in range(10):
+        s = batched_step(s, _actions())
+    v = np.asarray(s.obs[:, 5:7])
+    speed, delta = np.linalg.norm(v, axis=1), np.arctan2(v[:, 0], v[:, 1])
+    np.testing.assert_allclose(np.asarray(s.reward), speed * np.cos(delta) - speed * np.abs(np.sin(delta)),
+                               rtol=1e-4, atol=1e-6)
+
+
+def test_nan_in_one_env_resets_it_and_leaves_others_bitwise_unchanged(small_env, batched_step, batched_reset):
+    s = _reset(small_env, batched_reset)
+    for _ in range(5):
+        s = batched_step(s, _actions())
+    clean = batched_step(s, _actions())
+    qvel = s.pipeline_state.qvel.at[2, 3].set(jnp.nan)
+    poisoned = batched_step(s.replace(pipeline_state=s.pipeline_state.replace(qvel=qvel)), _actions())
+    bad = np.asarray(poisoned.info["bad_state"])
+    np.testing.assert_array_equal(bad, [0, 0, 1, 0])
+    assert float(poisoned.done[2]) == 1.0 and float(poisoned.reward[2]) == 0.0
+    assert np.all(np.isfinite(np.asarray(poisoned.obs))) and np.all(np.isfinite(np.asarray(poisoned.reward)))
+    # The bad env is back at the start line with a fresh CPG.
+    fresh = small_env.reset(jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(np.asarray(poisoned.pipeline_state.qpos[2]), np.asarray(fresh.pipeline_state.qpos))
+    np.testing.assert_array_equal(np.asarray(poisoned.info["cpg"].phase[2]), np.asarray(fresh.info["cpg"].phase))
+    others = np.array([0, 1, 3])
+    for a, b in zip(jax.tree.leaves(clean), jax.tree.leaves(poisoned)):
+        a, b = np.asarray(a), np.asarray(b)
+        if a.ndim and a.shape[0] == N:
+            np.testing.assert_array_equal(a[others], b[others])
+
+
+def test_exploding_state_is_treated_like_nan(small_env, batched_step, batched_reset):
+    s = _reset(small_env, batched_reset)
+    qvel = s.pipeline_state.qvel.at[1, 0].set(1e9)
+    out = batched_step(s.replace(pipeline_state=s.pipeline_state.replace(qvel=qvel)), _actions())
+    np.testing.assert_array_equal(np.asarray(out.info["bad_state"]), [0, 1, 0, 0])
+    assert np.all(np.isfinite(np.asarray(out.obs)))
+
+
+def test_terrain_properties_change_smoothly_along_course(small_env):
+    tp = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain)
+    y = jnp.linspace(1.0, 3.0, 2001)
+    fr, sr = sm.terrain.contact_properties(tp, y)
+    jumps = np.abs(np.diff(np.asarray(fr[:, 0])))
+    assert jumps.max() < 0.01  # no step in friction over 1 mm
+    assert float(fr[0, 0]) > 0.99 and abs(float(fr[-1, 0]) - 0.3) < 1e-3
+    assert float(-sr[0, 0]) > float(-sr[-1, 0])  # mud is softer
+
+
+def test_sinkage_is_deeper_in_mud(small_env):
+    """At rest, the robot sits lower in soft mud than on firm ground (real soft contact)."""
+    step = jax.jit(small_env.step)
+    heights = []
+    for start in (100.0, -100.0):  # all ground, all mud
+        tp = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain).batched(1, mud_start=start)
+        tp = jax.tree.map(lambda x: x[0], tp)
+        s = small_env.reset(jax.random.PRNGKey(0), tp)
+        rest = sm.cpg.PAPER_GROUND.copy()
+        rest[7] = 0.5  # drive below threshold: CPG silent, robot stands still
+        for _ in range(50):
+            s = step(s, sm.cpg.to_action(rest))
+        z = np.asarray(s.pipeline_state.geom_xpos[small_env.idx.contact_geoms, 2])
+        radius = small_env.mj_model.geom_size[small_env.idx.contact_geoms, 0]
+        heights.append(float((z - radius).min()))  # lowest point of the robot: < 0 is sinkage
+    assert heights[0] > -0.003, heights  # firm ground: millimetres
+    assert heights[1] < heights[0] - 0.015, heights  # mud: centimetres
