@@ -40,6 +40,9 @@ class SimConfig:
     iterations: int = _f(2, "constraint solver iterations (1 is needed for jax.grad; 1 is unstable for this robot in C MuJoCo)", 1, 100)
     ls_iterations: int = _f(4, "solver line-search iterations", 1, 100)
     integrator: str = _f("implicitfast", "MuJoCo integrator", choices=("implicitfast", "euler"))
+    cone: str = _f("elliptic", "friction cone; elliptic is stable at few solver iterations here, pyramidal "
+                   "is needed for jax.grad (elliptic gives NaN gradients at zero slip)",
+                   choices=("elliptic", "pyramidal"))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -79,7 +79,7 @@ def mjcf(cfg: Config) -> str:
     return f"""<mujoco model="salamander">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{s.sim_dt}" integrator="{integrator}" solver="{solver}"
-          iterations="{s.iterations}" ls_iterations="{s.ls_iterations}" cone="elliptic">
+          iterations="{s.iterations}" ls_iterations="{s.ls_iterations}" cone="{s.cone}">
     <flag eulerdamp="disable"/>
   </option>
   <default>

@@ -1,0 +1,92 @@
+"""MJX against C MuJoCo: one step from states sampled along a C trajectory, on ground and in mud.
+
+Both simulators get the same position-dependent contact properties, limb damping and mud forces
+(computed by salamander_mjx.terrain from the C state). Both solvers run converged (iterations 50)
+so that the comparison tests the model, not two different partial solves.
+"""
+
+import types
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+import salamander_mjx as sm
+from salamander_mjx import constants as C
+from salamander_mjx import robot, terrain
+
+_QPOS_TOL = 2e-4  # [m, rad] one 5 ms step, float32 MJX vs float64 C
+_QVEL_TOL = 2e-2  # [m/s, rad/s]
+
+
+@pytest.fixture(scope="module")
+def setup():
+    # Torque limits raised so that servos rarely saturate (see _saturated); in default mud the limb
+    # servos sit at their limit most of the time, which is the stall this project models.
+    cfg = sm.load_config("default", ["sim.iterations=50", "sim.ls_iterations=50",
+                                     "robot.limb_torque=100", "robot.body_torque=100"])
+    env = sm.make_env(cfg)
+    step = jax.jit(mjx.step)
+    return cfg, env, step
+
+
+def _terrain_model(env, tp, m, d):
+    """Apply the terrain's contact properties and limb damping of pose `d` to C model `m`."""
+    idx = env.idx
+    fr, sr = terrain.contact_properties(tp, jnp.asarray(d.geom_xpos[idx.contact_geoms, 1]))
+    m.geom_friction[idx.contact_geoms] = np.asarray(fr)
+    m.geom_solref[idx.contact_geoms] = np.asarray(sr)
+    w = terrain.drag_weight(tp, jnp.asarray(d.geom_xpos[idx.foot_geoms]), C.FOOT_RADIUS)
+    m.dof_damping[idx.limb_dof] = env.mj_model.dof_damping[idx.limb_dof] + np.asarray(w * tp.mud_limb_damping)
+
+
+def _mud_forces(env, tp, d):
+    view = types.SimpleNamespace(
+        geom_xpos=jnp.asarray(d.geom_xpos), geom_xmat=jnp.asarray(d.geom_xmat.reshape(-1, 3, 3)),
+        cvel=jnp.asarray(d.cvel), subtree_com=jnp.asarray(d.subtree_com), xipos=jnp.asarray(d.xipos))
+    return np.asarray(env.mud_forces(tp, view), np.float64)
+
+
+def _saturated(m, d) -> bool:
+    """Whether a servo is at its torque limit. C MuJoCo's implicitfast drops the kv term of a
+    clamped actuator from the implicit damping, MJX 3.17 does not: one-step qvel then differs
+    by up to ~0.1 rad/s on that joint (measured), so such states are not compared here."""
+    mujoco.mj_forward(m, d)
+    return bool(np.any(np.abs(d.actuator_force) >= m.actuator_forcerange[:, 1] - 1e-9))
+
+
+@pytest.mark.parametrize("surface", ["ground", "mud"])
+def test_one_step_matches_c(setup, surface):
+    cfg, env, step = setup
+    start = 100.0 if surface == "ground" else -100.0
+    tp = jax.tree.map(lambda x: x[0], terrain.TerrainParams.from_config(cfg.terrain).batched(1, mud_start=start))
+    m = robot.build_model(cfg)  # a private copy: this test edits its terrain fields
+    d = mujoco.MjData(m)
+    t, sp = sm.cpg.simulate(sm.cpg.PAPER_GROUND, 2.5, cfg.sim.sim_dt, cfg.cpg)
+    mujoco.mj_forward(m, d)
+    worst_q, worst_v, n_checked = 0.0, 0.0, 0
+    for k in range(len(t) - 1):
+        q = d.qpos[env.idx.limb_qpos]
+        d.ctrl[:] = np.concatenate([sp[k + 1, :6], q + (np.mod(sp[k + 1, 6:] - q + np.pi, 2 * np.pi) - np.pi)])
+        _terrain_model(env, tp, m, d)
+        d.xfrc_applied[:] = _mud_forces(env, tp, d)
+        if k % 25 == 0 and k > 0 and not _saturated(m, d):
+            mx = mjx.put_model(m)
+            dx = mjx.make_data(mx).replace(
+                qpos=jnp.asarray(d.qpos, jnp.float32), qvel=jnp.asarray(d.qvel, jnp.float32),
+                ctrl=jnp.asarray(d.ctrl, jnp.float32), xfrc_applied=jnp.asarray(d.xfrc_applied, jnp.float32),
+                qacc_warmstart=jnp.asarray(d.qacc_warmstart, jnp.float32))
+            out = step(mx, dx)
+            mujoco.mj_step(m, d)
+            worst_q = max(worst_q, float(np.max(np.abs(np.asarray(out.qpos) - d.qpos))))
+            worst_v = max(worst_v, float(np.max(np.abs(np.asarray(out.qvel) - d.qvel))))
+            n_checked += 1
+        else:
+            mujoco.mj_step(m, d)
+    assert n_checked >= 12, n_checked
+    assert np.all(np.isfinite(d.qpos))
+    assert worst_q < _QPOS_TOL, (surface, worst_q, worst_v)
+    assert worst_v < _QVEL_TOL, (surface, worst_q, worst_v)
