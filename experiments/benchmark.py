@@ -1,0 +1,282 @@
+"""Throughput benchmark: MJX physics against C MuJoCo on the env's own model, measured side by side.
+
+    python -m experiments.benchmark [--quick] [--json FILE] [--cpu-devices N] [key=value ...]
+
+Prints a table and writes JSON (default results/benchmark.json). Everything is measured in this
+run on this machine: batched MJX `step` (jit(scan(vmap))) at several batch sizes against
+`mujoco.rollout` with one and two threads on the same MjModel and the same open-loop controls; the
+full env step against bare physics with the same substeps; solver levers; CPU-device sharding;
+compile times (cold and with the persistent cache warm, in fresh processes); peak memory at 4096
+envs. `--quick` runs small sizes only (a few minutes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+
+REPEATS = 3
+
+
+def _parse(argv):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="small sizes, a few minutes")
+    ap.add_argument("--json", default="results/benchmark.json", help="where to write the figures")
+    ap.add_argument("--cpu-devices", type=int, default=1,
+                    help="split the CPU into N XLA devices and also measure the batch sharded over them")
+    ap.add_argument("--config", default="default")
+    ap.add_argument("overrides", nargs="*", help="config overrides for the baseline model")
+    return ap.parse_args(argv)
+
+
+def _median_time(fn, repeats=REPEATS):
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return sorted(ts)[len(ts) // 2]
+
+
+class Workload:
+    """The env's model at rest pose, with the open-loop Table 1 gait as controls [n_steps, nu]."""
+
+    def __init__(self, cfg, n_steps):
+        import numpy as np
+
+        import salamander_mjx as sm
+
+        self.cfg, self.n_steps = cfg, n_steps
+        self.env = sm.make_env(cfg)
+        _, sp = sm.cpg.simulate(sm.cpg.PAPER_GROUND, n_steps * cfg.sim.sim_dt, cfg.sim.sim_dt, cfg.cpg)
+        self.ctrl = np.asarray(sp[1:], np.float64)  # [n_steps, 10]; cumulative limb targets
+
+    def mjx_sps(self, n_envs, sharding=None):
+        """MJX physics steps/s (env-steps x substeps) for n_envs; returns (sps, compile_s)."""
+        import jax
+        import jax.numpy as jnp
+        from mujoco import mjx
+
+        m = self.env.mjx_model
+        d0 = jax.tree.map(lambda x: jnp.broadcast_to(x, (n_envs,) + x.shape), self.env._init_data)
+        ctrl = jnp.asarray(self.ctrl, jnp.float32)
+        if sharding is not None:
+            d0 = jax.device_put(d0, sharding)
+
+        def run(d):
+            def body(d, c):
+                d = d.replace(ctrl=jnp.broadcast_to(c, d.ctrl.shape))
+                return jax.vmap(mjx.step, in_axes=(None, 0))(m, d), None
+            return jax.lax.scan(body, d, ctrl)[0]
+
+        f = jax.jit(run)
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(d0))
+        compile_s = time.perf_counter() - t0
+        dt = _median_time(lambda: jax.block_until_ready(f(d0)))
+        return n_envs * self.n_steps / dt, compile_s
+
+    def c_sps(self, n_envs, nthread):
+        import mujoco
+        import numpy as np
+        from mujoco import rollout
+
+        m = self.env.mj_model
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        state = np.zeros(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, state, spec)
+        x0 = np.tile(state, (n_envs, 1))
+        ctrl = np.broadcast_to(self.ctrl, (n_envs,) + self.ctrl.shape).copy()
+        datas = [mujoco.MjData(m) for _ in range(nthread)]
+        rollout.rollout(m, datas, x0, ctrl[:, :2])  # warm the pool
+        dt = _median_time(lambda: rollout.rollout(m, datas, x0, ctrl))
+        return n_envs * self.n_steps / dt
+
+    def env_vs_bare(self, n_envs, n_env_steps):
+        """Full env step (CPG, terrain, mud, reward, obs) vs bare mjx.step with the same substeps."""
+        import jax
+        import jax.numpy as jnp
+        from mujoco import mjx
+
+        import salamander_mjx as sm
+
+        env = self.env
+        keys = jax.random.split(jax.random.PRNGKey(0), n_envs)
+        s0 = jax.vmap(env.reset)(keys)
+        a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (n_envs, 26))
+        f_env = jax.jit(lambda s: jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, a), None), s, None,
+                                               length=n_env_steps)[0])
+        m = env.mjx_model
+        n_phys = n_env_steps * env.n_substeps
+
+        def bare(d):
+            def body(d, _):
+                return jax.vmap(mjx.step, in_axes=(None, 0))(m, d), None
+            return jax.lax.scan(body, d, None, length=n_phys)[0]
+
+        f_bare = jax.jit(bare)
+        d0 = s0.pipeline_state.replace(ctrl=jnp.zeros_like(s0.pipeline_state.ctrl))
+        jax.block_until_ready(f_env(s0))
+        jax.block_until_ready(f_bare(d0))
+        t_env = _median_time(lambda: jax.block_until_ready(f_env(s0)))
+        t_bare = _median_time(lambda: jax.block_until_ready(f_bare(d0)))
+        return t_env, t_bare
+
+
+_COMPILE_SCRIPT = textwrap.dedent("""
+    import json, sys, time
+    t_start = time.perf_counter()
+    from experiments._setup import setup_jax
+    setup_jax(sys.argv[1])
+    import jax, jax.numpy as jnp
+    import salamander_mjx as sm
+    cfg = sm.load_config(sys.argv[2], json.loads(sys.argv[3]))
+    env = sm.make_env(cfg)
+    n = 64
+    s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
+    a = jnp.zeros((n, 26))
+    t0 = time.perf_counter()
+    step = jax.jit(jax.vmap(env.step)).lower(s, a).compile()
+    t_compile = time.perf_counter() - t0
+    jax.block_until_ready(step(s, a))
+    print(json.dumps({"env_step_compile_s": t_compile, "start_to_first_step_s": time.perf_counter() - t_start}))
+""")
+
+_MEMORY_SCRIPT = textwrap.dedent("""
+    import json, resource, sys
+    from experiments._setup import setup_jax
+    setup_jax(sys.argv[1])
+    from experiments.benchmark import Workload
+    import salamander_mjx as sm
+    w = Workload(sm.load_config(sys.argv[2], json.loads(sys.argv[3])), 20)
+    sps, _ = w.mjx_sps(4096)
+    print(json.dumps({"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "sps": sps}))
+""")
+
+
+def _subprocess_json(script, *args, timeout=900):
+    root = pathlib.Path(__file__).resolve().parent.parent
+    env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True,
+                       timeout=timeout, env=env, cwd=root)
+    if p.returncode != 0:
+        return {"error": p.stderr.strip().splitlines()[-1] if p.stderr.strip() else f"exit {p.returncode}"}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    args = _parse(argv)
+    if args.cpu_devices < 1:
+        print(f"error: --cpu-devices={args.cpu_devices}: must be >= 1", file=sys.stderr)
+        return 2
+    if args.cpu_devices > 1:  # must happen before JAX initialises
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                                   + f" --xla_force_host_platform_device_count={args.cpu_devices}")
+    from experiments._setup import setup_jax
+
+    setup_jax()
+    import jax
+    import mujoco
+
+    import salamander_mjx as sm
+
+    try:
+        cfg = sm.load_config(args.config, args.overrides)
+    except sm.ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    quick = args.quick
+    n_steps = 50 if quick else 100
+    sizes = [1, 64, 256] if quick else [1, 64, 256, 1024, 4096]
+    lever_envs = 256 if quick else 1024
+    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
+                       "jax": jax.__version__, "mujoco": mujoco.__version__, "devices": jax.device_count()},
+           "config": args.config, "overrides": args.overrides, "quick": quick}
+    w = Workload(cfg, n_steps)
+    print(f"machine: {out['machine']}")
+
+    # 1. Physics throughput, MJX vs C, same model and controls.
+    rows = []
+    print(f"\nphysics steps/s ({n_steps}-step rollouts of the Table 1 gait, env model {cfg.sim.iterations} it / "
+          f"{cfg.sim.ls_iterations} ls, {cfg.sim.cone} cone)")
+    print(f"{'envs':>6}{'MJX':>12}{'C 1 thr':>12}{'C 2 thr':>12}{'MJX / C2':>10}{'compile s':>11}")
+    for n in sizes:
+        mjx_sps, comp = w.mjx_sps(n)
+        c1, c2 = w.c_sps(n, 1), w.c_sps(n, 2)
+        rows.append(dict(envs=n, mjx_sps=mjx_sps, c1_sps=c1, c2_sps=c2, ratio=mjx_sps / c2, compile_s=comp))
+        print(f"{n:>6}{mjx_sps:>12.0f}{c1:>12.0f}{c2:>12.0f}{mjx_sps / c2:>10.3f}{comp:>11.1f}", flush=True)
+    out["physics"] = rows
+
+    # 2. Full env step against bare physics.
+    n_ov = 64 if quick else 256
+    t_env, t_bare = w.env_vs_bare(n_ov, 10 if quick else 25)
+    out["env_overhead"] = {"envs": n_ov, "t_env_s": t_env, "t_bare_s": t_bare, "overhead_pct": 100 * (t_env / t_bare - 1)}
+    print(f"\nfull env step vs bare mjx.step, {n_ov} envs, same substeps: {t_env:.3f} s vs {t_bare:.3f} s "
+          f"-> overhead {100 * (t_env / t_bare - 1):+.1f} %")
+
+    # 3. Levers, each against the baseline in this run.
+    levers = [("baseline", [])] + [(o, [o]) for o in (
+        ["sim.ls_iterations=2", "sim.ls_iterations=8", "sim.iterations=1", "sim.cone=pyramidal"]
+        if not quick else ["sim.ls_iterations=2"])]
+    print(f"\nlevers at {lever_envs} envs (each measured now; physics only)")
+    print(f"{'lever':<24}{'MJX sps':>10}{'C2 sps':>10}{'MJX/C2':>8}{'vs baseline':>13}")
+    lever_rows, base = [], None
+    for name, ov in levers:
+        wl = w if not ov else Workload(sm.load_config(args.config, list(args.overrides) + ov), n_steps)
+        sps, _ = wl.mjx_sps(lever_envs)
+        c2 = wl.c_sps(lever_envs, 2)
+        base = sps if base is None else base
+        lever_rows.append(dict(lever=name, mjx_sps=sps, c2_sps=c2, ratio=sps / c2, speedup=sps / base))
+        print(f"{name:<24}{sps:>10.0f}{c2:>10.0f}{sps / c2:>8.3f}{sps / base:>12.2f}x", flush=True)
+    out["levers"] = lever_rows
+
+    # 4. Sharding over CPU devices.
+    if jax.device_count() > 1:
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        mesh = Mesh(jax.devices(), ("envs",))
+        sh = NamedSharding(mesh, PartitionSpec("envs"))
+        one, _ = w.mjx_sps(lever_envs)
+        many, _ = w.mjx_sps(lever_envs, sharding=sh)
+        out["sharding"] = {"devices": jax.device_count(), "envs": lever_envs, "one_device_sps": one,
+                           "sharded_sps": many, "speedup": many / one}
+        print(f"\nsharded over {jax.device_count()} CPU devices, {lever_envs} envs: {many:.0f} vs {one:.0f} "
+              f"steps/s on one device ({many / one:.2f}x)")
+
+    # 5. Compile time, cold and warm persistent cache, in fresh processes.
+    with tempfile.TemporaryDirectory() as cache:
+        ov = json.dumps(list(args.overrides))
+        cold = _subprocess_json(_COMPILE_SCRIPT, cache, args.config, ov)
+        warm = _subprocess_json(_COMPILE_SCRIPT, cache, args.config, ov)
+    out["compile"] = {"cold": cold, "warm": warm,
+                      "train": "not measured: experiments.train does not exist yet (issue 4)"}
+    print(f"\nenv step compile (64 envs, fresh process): cold {cold}, warm cache {warm}")
+    print("train step compile / start-to-first-training-step / DDPG loop figures: not measured yet "
+          "(experiments.train is issue 4)")
+
+    # 6. Peak memory at 4096 envs.
+    if not quick:
+        with tempfile.TemporaryDirectory() as cache:
+            mem = _subprocess_json(_MEMORY_SCRIPT, cache, args.config, json.dumps(list(args.overrides)))
+        out["memory_4096"] = mem
+        print(f"\npeak RSS, MJX physics at 4096 envs (fresh process): {mem}")
+
+    path = pathlib.Path(args.json)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2))
+    print(f"\nwrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
