@@ -30,8 +30,9 @@ def _parse(argv):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small sizes, a few minutes")
     ap.add_argument("--json", default="results/benchmark.json", help="where to write the figures")
-    ap.add_argument("--cpu-devices", type=int, default=1,
-                    help="split the CPU into N XLA devices and also measure the batch sharded over them")
+    ap.add_argument("--cpu-devices", type=int, default=os.cpu_count() or 1,
+                    help="split the CPU into N XLA devices (default: one per core) and measure the batch "
+                         "sharded over them beside the single-device figure")
     ap.add_argument("--config", default="default")
     ap.add_argument("overrides", nargs="*", help="config overrides for the baseline model")
     return ap.parse_args(argv)
@@ -179,11 +180,9 @@ def main(argv=None) -> int:
     if args.cpu_devices < 1:
         print(f"error: --cpu-devices={args.cpu_devices}: must be >= 1", file=sys.stderr)
         return 2
-    if args.cpu_devices > 1:  # must happen before JAX initialises
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                                   + f" --xla_force_host_platform_device_count={args.cpu_devices}")
-    from experiments._setup import setup_jax
+    from experiments._setup import set_cpu_devices, setup_jax
 
+    set_cpu_devices(args.cpu_devices)  # must happen before JAX initialises
     setup_jax()
     import jax
     import mujoco
@@ -206,15 +205,23 @@ def main(argv=None) -> int:
     print(f"machine: {out['machine']}")
 
     # 1. Physics throughput, MJX vs C, same model and controls.
+    from salamander_mjx import parallel
+
+    n_dev = jax.device_count()
+    sh = parallel.env_sharding() if n_dev > 1 else None
     rows = []
-    print(f"\nphysics steps/s ({n_steps}-step rollouts of the Table 1 gait, env model {cfg.sim.iterations} it / "
-          f"{cfg.sim.ls_iterations} ls, {cfg.sim.cone} cone)")
-    print(f"{'envs':>6}{'MJX':>12}{'C 1 thr':>12}{'C 2 thr':>12}{'MJX / C2':>10}{'compile s':>11}")
+    print(f"\nphysics steps/s ({n_steps}-step rollouts of the Table 1 gait; solver {cfg.sim.solver}, "
+          f"{cfg.sim.iterations} it, {cfg.sim.ls_iterations} ls, {cfg.sim.cone} cone; dt {cfg.sim.sim_dt} s)")
+    print(f"{'envs':>6}{'MJX 1 dev':>11}{f'MJX {n_dev} dev':>11}{'C 1 thr':>10}{'C 2 thr':>10}"
+          f"{'MJX/C2':>8}{'compile s':>10}")
     for n in sizes:
-        mjx_sps, comp = w.mjx_sps(n)
+        one, comp = w.mjx_sps(n)
+        many = w.mjx_sps(n, sharding=sh)[0] if sh is not None and n % n_dev == 0 else float("nan")
+        best = max(one, many) if many == many else one
         c1, c2 = w.c_sps(n, 1), w.c_sps(n, 2)
-        rows.append(dict(envs=n, mjx_sps=mjx_sps, c1_sps=c1, c2_sps=c2, ratio=mjx_sps / c2, compile_s=comp))
-        print(f"{n:>6}{mjx_sps:>12.0f}{c1:>12.0f}{c2:>12.0f}{mjx_sps / c2:>10.3f}{comp:>11.1f}", flush=True)
+        rows.append(dict(envs=n, mjx_sps_1dev=one, mjx_sps_sharded=many, devices=n_dev, c1_sps=c1, c2_sps=c2,
+                         ratio=best / c2, compile_s=comp))
+        print(f"{n:>6}{one:>11.0f}{many:>11.0f}{c1:>10.0f}{c2:>10.0f}{best / c2:>8.3f}{comp:>10.1f}", flush=True)
     out["physics"] = rows
 
     # 2. Full env step against bare physics.
@@ -239,19 +246,6 @@ def main(argv=None) -> int:
         lever_rows.append(dict(lever=name, mjx_sps=sps, c2_sps=c2, ratio=sps / c2, speedup=sps / base))
         print(f"{name:<24}{sps:>10.0f}{c2:>10.0f}{sps / c2:>8.3f}{sps / base:>12.2f}x", flush=True)
     out["levers"] = lever_rows
-
-    # 4. Sharding over CPU devices.
-    if jax.device_count() > 1:
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-        mesh = Mesh(jax.devices(), ("envs",))
-        sh = NamedSharding(mesh, PartitionSpec("envs"))
-        one, _ = w.mjx_sps(lever_envs)
-        many, _ = w.mjx_sps(lever_envs, sharding=sh)
-        out["sharding"] = {"devices": jax.device_count(), "envs": lever_envs, "one_device_sps": one,
-                           "sharded_sps": many, "speedup": many / one}
-        print(f"\nsharded over {jax.device_count()} CPU devices, {lever_envs} envs: {many:.0f} vs {one:.0f} "
-              f"steps/s on one device ({many / one:.2f}x)")
 
     # 5. Compile time, cold and warm persistent cache, in fresh processes.
     with tempfile.TemporaryDirectory() as cache:

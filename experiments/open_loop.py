@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from experiments._setup import setup_jax
+from experiments._setup import set_cpu_devices, setup_jax
 
 FAR = 1.0e4  # [m] a mud boundary far beyond any 20 s rollout
 
@@ -46,6 +46,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="rollout length [s]")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. terrain.mud_friction=0.2")
     args = ap.parse_args(argv)
+    set_cpu_devices()
     setup_jax()
     import salamander_mjx as sm
 
@@ -68,7 +69,10 @@ def main(argv=None) -> int:
     disp = xy[:, -1] - xy[:, 0]
     heading = np.degrees(np.arctan2(disp[:, 0], disp[:, 1]))
     speed = r["progress"] / T[-1]
-    print(f"{len(rows)} rollouts of {T[-1]:.1f} s in one batched call: {wall:.1f} s wall (incl. compile)")
+    import jax
+
+    print(f"{len(rows)} rollouts of {T[-1]:.1f} s in one batched call on {jax.device_count()} device(s): "
+          f"{wall:.1f} s wall (incl. compile)")
 
     # Summary table.
     summary = []

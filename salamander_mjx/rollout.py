@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from salamander_mjx import cpg, terrain
+from salamander_mjx import cpg, parallel, terrain
 from salamander_mjx.config import Config
 from salamander_mjx.env import SalamanderEnv
 
@@ -65,15 +65,20 @@ def open_loop(cfg: Config, params, duration_s: float, mud_friction=None, **terra
     if params.shape[-1] != cpg.N_PARAMS:
         raise ValueError(f"open_loop: params has shape {params.shape}, expected [26] or [N, 26]")
     n_steps = max(1, int(round(duration_s / (cfg.n_substeps * cfg.sim.sim_dt))))
-    tp = terrain.TerrainParams.from_config(cfg.terrain).batched(n, **terrain_values)
-    action = jnp.broadcast_to(cpg.to_action(params), (n, cpg.N_PARAMS))
+    # Pad the batch to a multiple of the device count and shard it (one CPU device per core).
+    n_dev = jax.device_count()
+    n_pad = -(-n // n_dev) * n_dev
+    pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], n_pad - n, axis=0)]) if n_pad > n else x  # noqa: E731
+    tp = jax.tree.map(pad, terrain.TerrainParams.from_config(cfg.terrain).batched(n, **terrain_values))
+    action = pad(jnp.broadcast_to(cpg.to_action(params), (n, cpg.N_PARAMS)))
+    action, tp = parallel.shard_envs((action, tp))
     xy, mud, bad = _rollout_fn(cfg, n_steps)(action, tp)
-    xy, mud = np.asarray(xy), np.asarray(mud)
+    xy, mud, bad = np.asarray(xy)[:n], np.asarray(mud)[:n], np.asarray(bad)[:n]
     dt = cfg.n_substeps * cfg.sim.sim_dt
     return {
         "time": np.arange(n_steps + 1) * dt,
         "xy": xy,
         "terrain": mud.astype(np.int32),
         "progress": xy[:, -1, 1] - xy[:, 0, 1],
-        "bad_state": np.asarray(bad).sum(axis=1),
+        "bad_state": bad.sum(axis=1),
     }

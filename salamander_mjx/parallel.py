@@ -1,0 +1,36 @@
+"""Sharding a batch of envs over JAX devices (one CPU device per core, or several hosts).
+
+Uses only JAX's own runtime: a 1-D `Mesh` over `jax.devices()` and a `NamedSharding` that splits
+the leading (env) axis. Under `jit`, XLA partitions the vmapped step across the devices. On a CPU,
+several devices come from `--xla_force_host_platform_device_count` (set by the entry points, see
+experiments/_setup.py); across hosts, call `jax.distributed.initialize()` first.
+"""
+
+from __future__ import annotations
+
+import jax
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+
+def env_sharding(devices=None) -> NamedSharding:
+    """Sharding that splits axis 0 (envs) over `devices` (default: all devices)."""
+    devices = jax.devices() if devices is None else devices
+    return NamedSharding(Mesh(devices, ("envs",)), PartitionSpec("envs"))
+
+
+def check_divisible(num_envs: int, n_devices: int | None = None) -> None:
+    """Raise ValueError unless num_envs splits evenly over the devices."""
+    n = jax.device_count() if n_devices is None else n_devices
+    if num_envs % n:
+        raise ValueError(f"num_envs={num_envs}: must be a multiple of the device count {n} to shard the batch")
+
+
+def shard_envs(tree, sharding: NamedSharding | None = None):
+    """Place a pytree whose leaves have a leading env axis across the devices (no-op on 1 device)."""
+    if jax.device_count() == 1 and sharding is None:
+        return tree
+    sharding = env_sharding() if sharding is None else sharding
+    leaves = jax.tree.leaves(tree)
+    if leaves:
+        check_divisible(leaves[0].shape[0], sharding.mesh.size)
+    return jax.device_put(tree, sharding)

@@ -1,0 +1,43 @@
+"""The env batch sharded over several CPU devices gives the same per-env results as one device."""
+
+import subprocess
+import sys
+import textwrap
+
+SCRIPT = textwrap.dedent("""
+    import os
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    import jax, jax.numpy as jnp, numpy as np
+    import salamander_mjx as sm
+    from salamander_mjx import parallel
+    assert jax.device_count() == 2
+    cfg = sm.load_config("default", ["sim.ctrl_dt=0.02"])
+    env = sm.make_env(cfg)
+    n = 4
+    tp = sm.terrain.TerrainParams.from_config(cfg.terrain).batched(n, mud_friction=np.linspace(0.1, 1.0, n),
+                                                                      mud_start=np.full(n, -5.0))
+    s0 = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n), tp)
+    a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (n, 26))
+    run = jax.jit(lambda s, a: jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, a), None), s, None, length=10)[0])
+    one = run(s0, a)
+    s_sh, a_sh = parallel.shard_envs((s0, a))
+    assert len(s_sh.obs.sharding.device_set) == 2
+    many = run(s_sh, a_sh)
+    for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(many)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-6)
+    try:
+        parallel.shard_envs(jnp.zeros((3, 2)))
+        raise SystemExit("indivisible batch was accepted")
+    except ValueError as e:
+        assert "num_envs=3" in str(e) and "2" in str(e)
+    # open_loop pads an odd batch to the device count and returns exactly the requested envs.
+    r = sm.open_loop(cfg, sm.cpg.PAPER_GROUND, 0.2, mud_friction=np.array([0.2, 0.4, 0.6]))
+    assert r["xy"].shape[0] == 3
+    print("OK")
+""")
+
+
+def test_sharded_matches_single_device():
+    p = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "OK" in p.stdout
