@@ -1,0 +1,52 @@
+"""One DDPG gradient update: critic (eq. 9-10) -> Adam, actor (eq. 5) -> Adam, soft targets."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from salamander_mjx.ddpg import losses, networks, optim
+from salamander_mjx.ddpg.replay import Transition
+
+
+class DDPGState(NamedTuple):
+    actor: list
+    critic: list
+    target_actor: list
+    target_critic: list
+    actor_opt: optim.AdamState
+    critic_opt: optim.AdamState
+
+
+class Hyperparams(NamedTuple):
+    """Dynamic (traced) hyper-parameters: can be vmapped over for sweeps."""
+
+    actor_lr: float = 1e-4
+    critic_lr: float = 1e-3
+    gamma: float = 0.99
+    tau: float = 1e-3
+
+
+def init(key: jax.Array, obs_size: int, action_size: int, hidden=networks.HIDDEN, actor=None) -> DDPGState:
+    """Fresh networks (or the given actor, e.g. from supervised pre-training); targets are copies."""
+    ka, kc = jax.random.split(key)
+    actor = networks.actor_init(ka, obs_size, action_size, hidden) if actor is None else actor
+    critic = networks.critic_init(kc, obs_size, action_size, hidden)
+    copy = lambda t: jax.tree.map(jnp.array, t)  # noqa: E731
+    return DDPGState(actor, critic, copy(actor), copy(critic), optim.adam_init(actor), optim.adam_init(critic))
+
+
+def update(state: DDPGState, batch: Transition, hp: Hyperparams):
+    """Returns (new state, metrics {critic_loss, actor_loss, q_mean, q_max})."""
+    y = jax.lax.stop_gradient(losses.td_target(batch, state.target_actor, state.target_critic, hp.gamma))
+    c_loss, c_grad = jax.value_and_grad(losses.critic_loss)(state.critic, batch, y)
+    critic, critic_opt = optim.adam_update(c_grad, state.critic_opt, state.critic, hp.critic_lr)
+    a_loss, a_grad = jax.value_and_grad(losses.actor_loss)(state.actor, critic, batch.obs)
+    actor, actor_opt = optim.adam_update(a_grad, state.actor_opt, state.actor, hp.actor_lr)
+    target_actor = optim.soft_update(state.target_actor, actor, hp.tau)
+    target_critic = optim.soft_update(state.target_critic, critic, hp.tau)
+    q = networks.critic_apply(critic, batch.obs, batch.action)
+    metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": jnp.mean(q), "q_max": jnp.max(q)}
+    return DDPGState(actor, critic, target_actor, target_critic, actor_opt, critic_opt), metrics

@@ -1,0 +1,140 @@
+"""DDPG building blocks: Adam, soft update, replay buffer, TD target, policy gradient direction."""
+
+import collections
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax  # test-only reference
+import pytest
+
+from salamander_mjx.ddpg import learner, losses, networks, noise, optim, replay
+
+
+def _tree(key):
+    k1, k2 = jax.random.split(key)
+    return {"a": jax.random.normal(k1, (3, 4)), "b": [jax.random.normal(k2, (5,))]}
+
+
+def test_adam_first_step_closed_form():
+    p = _tree(jax.random.PRNGKey(0))
+    g = jax.tree.map(lambda x: 0.5 * x + 0.1, p)
+    new, st = optim.adam_update(g, optim.adam_init(p), p, lr=1e-3)
+    # Step 1: m_hat = g, v_hat = g^2 -> delta = -lr g / (|g| + eps)
+    expected = jax.tree.map(lambda x, gg: x - 1e-3 * gg / (jnp.abs(gg) + 1e-8), p, g)
+    for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(expected)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-7)
+    assert st.count.dtype == jnp.int32 and int(st.count) == 1
+
+
+def test_adam_matches_optax_over_100_steps():
+    p = _tree(jax.random.PRNGKey(1))
+    ours, st = p, optim.adam_init(p)
+    ref_opt = optax.adam(3e-3, b1=0.9, b2=0.999, eps=1e-8)
+    ref, ref_st = p, ref_opt.init(p)
+    key = jax.random.PRNGKey(2)
+    for _ in range(100):
+        key, k = jax.random.split(key)
+        g = jax.tree.map(lambda x: jax.random.normal(k, x.shape), p)
+        ours, st = optim.adam_update(g, st, ours, 3e-3)
+        upd, ref_st = ref_opt.update(g, ref_st, ref)
+        ref = optax.apply_updates(ref, upd)
+    for a, b in zip(jax.tree.leaves(ours), jax.tree.leaves(ref)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+
+
+def test_adam_minimises_a_parabola():
+    p = {"x": jnp.array([3.0, -2.0])}
+    st = optim.adam_init(p)
+    step = jax.jit(lambda p, st: optim.adam_update(jax.grad(lambda q: jnp.sum((q["x"] - 1.0) ** 2))(p), st, p, 0.05))
+    for _ in range(500):
+        p, st = step(p, st)
+    np.testing.assert_allclose(np.asarray(p["x"]), [1.0, 1.0], atol=3e-2)
+
+
+@pytest.mark.parametrize("tau", [1e-3, 0.3, 1.0])
+def test_soft_update_closed_form(tau):
+    online, target = _tree(jax.random.PRNGKey(3)), _tree(jax.random.PRNGKey(4))
+    t = target
+    for _ in range(7):
+        t = optim.soft_update(t, online, tau)
+    expected = jax.tree.map(lambda o, t0: o + (1 - tau) ** 7 * (t0 - o), online, target)
+    for a, b in zip(jax.tree.leaves(t), jax.tree.leaves(expected)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+
+
+def _batch(rng, n, start):
+    r = np.arange(start, start + n, dtype=np.float32)
+    return replay.Transition(np.tile(r[:, None], (1, 7)), np.tile(r[:, None], (1, 26)), r,
+                             np.tile(r[:, None], (1, 7)), np.zeros(n, np.float32))
+
+
+def test_replay_ring_buffer_against_deque_model():
+    cap = 10
+    st = replay.replay_init(cap, 7, 26)
+    model = collections.deque(maxlen=cap)
+    start = 0
+    rng = np.random.default_rng(0)
+    for n in (3, 4, 5, 1, 6, 2):
+        b = _batch(rng, n, start)
+        bad = rng.random(n) < 0.3  # some non-finite transitions: must be dropped
+        rew = b.reward.copy()
+        rew[bad] = np.nan
+        b = b._replace(reward=rew)
+        st = replay.replay_add(st, jax.tree.map(jnp.asarray, b))
+        model.extend(float(x) for x in np.arange(start, start + n)[~bad])
+        start += n
+        assert int(st.size) == len(model)
+        stored = sorted(np.asarray(st.data.reward)[: int(st.size)].tolist()) if int(st.size) < cap \
+            else sorted(np.asarray(st.data.reward).tolist())
+        assert stored == sorted(model)
+        assert np.all(np.isfinite(np.asarray(st.data.reward)))
+    s = replay.replay_sample(st, jax.random.PRNGKey(0), 500)
+    assert set(np.asarray(s.reward).tolist()) <= set(model)
+
+
+def test_replay_rejects_oversize_batch():
+    st = replay.replay_init(4, 7, 26)
+    with pytest.raises(ValueError, match="batch of 5 transitions exceeds capacity 4"):
+        replay.replay_add(st, jax.tree.map(jnp.asarray, _batch(None, 5, 0)))
+
+
+def test_td_target_by_hand():
+    key = jax.random.PRNGKey(5)
+    actor, critic = networks.actor_init(key, 7, 26, (8,)), networks.critic_init(key, 7, 26, (8,))
+    obs = jnp.ones((2, 7))
+    b = replay.Transition(obs, jnp.zeros((2, 26)), jnp.array([1.0, 2.0]), obs, jnp.array([0.0, 1.0]))
+    q_next = networks.critic_apply(critic, obs, networks.actor_apply(actor, obs))
+    y = losses.td_target(b, actor, critic, 0.99)
+    np.testing.assert_allclose(np.asarray(y), [1.0 + 0.99 * float(q_next[0]), 2.0], rtol=1e-6)
+
+
+def test_actor_output_heads_and_range():
+    actor = networks.actor_init(jax.random.PRNGKey(6))
+    a = networks.actor_apply(actor, 100.0 * jax.random.normal(jax.random.PRNGKey(7), (64, 7)))
+    assert a.shape == (64, 26) and float(jnp.max(jnp.abs(a))) <= 1.0
+
+
+def test_actor_update_follows_critic_gradient_only():
+    """With a linear critic Q = c . a, the actor moves its action along sign(c); the critic is
+    not changed by the actor step."""
+    key = jax.random.PRNGKey(8)
+    st = learner.init(key, 7, 26, hidden=(16,))
+    c = jnp.where(jnp.arange(26) % 2 == 0, 1.0, -1.0)
+    lin = [{"w": jnp.concatenate([jnp.zeros((7, 1)), c[:, None]]), "b": jnp.zeros(1)}]
+    obs = jax.random.normal(key, (32, 7))
+    a0 = networks.actor_apply(st.actor, obs)
+    g = jax.grad(losses.actor_loss)(st.actor, lin, obs)
+    actor, _ = optim.adam_update(g, optim.adam_init(st.actor), st.actor, 1e-2)
+    moved = jnp.mean(networks.actor_apply(actor, obs) - a0, axis=0)
+    assert np.all(np.sign(np.asarray(moved)) == np.sign(np.asarray(c)))
+
+
+def test_ou_noise_mean_reverts_to_mu():
+    x = jnp.zeros((2000, 1))
+    key = jax.random.PRNGKey(9)
+    for _ in range(400):  # 40 s at dt 0.1, beta 0.5: well past 1 / beta
+        key, k = jax.random.split(key)
+        x = noise.ou_step(x, k, 0.3, 0.5, 0.1, 0.1)
+    np.testing.assert_allclose(float(jnp.mean(x)), 0.3, atol=0.01)
+    np.testing.assert_allclose(float(jnp.std(x)), 0.1 / np.sqrt(2 * 0.5), rtol=0.1)  # stationary std
