@@ -110,6 +110,39 @@ class TaskConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class DDPGConfig:
+    """DDPG hyper-parameters (Sect. 3.2, 3.4 of the paper)."""
+
+    actor_lr: float = _f(1e-4, "actor Adam learning rate", 0.0, 1.0, lo_open=True)
+    critic_lr: float = _f(1e-3, "critic Adam learning rate", 0.0, 1.0, lo_open=True)
+    gamma: float = _f(0.99, "discount factor", 0.0, 1.0, hi_open=True)
+    tau: float = _f(1e-3, "soft target update rate", 0.0, 1.0, lo_open=True)
+    batch_size: int = _f(256, "minibatch size per gradient update (paper: 64)", 1, 1 << 20)
+    replay_capacity: int = _f(1_000_000, "replay buffer capacity [transitions]", 1, 1 << 30)
+    updates_per_step: int = _f(4, "gradient updates per batched env step", 0, 1024)
+    warmup_steps: int = _f(5, "batched env steps collected before the first update", 0, 1 << 30)
+    noise_mu: float = _f(0.3, "OU noise mean on the drive (eq. 12) [drive units]", -10.0, 10.0)
+    noise_beta: float = _f(0.5, "OU mean-reversion rate on the drive [1/s]", 0.0, 100.0)
+    noise_sigma: float = _f(0.1, "OU volatility on the drive [drive units / sqrt(s)]", 0.0, 10.0)
+    noise_sigma_other: float = _f(0.0, "OU volatility on the other 25 normalized actions [1 / sqrt(s)]", 0.0, 10.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Training-loop sizes (static: they change shapes) and schedule."""
+
+    num_envs: int = _f(1024, "parallel salamanders", 1, 1 << 20)
+    total_env_steps: int = _f(600_000, "env steps summed over all envs", 1, 1 << 40)
+    steps_per_chunk: int = _f(20, "batched env steps per jitted training chunk", 1, 100_000)
+    checkpoint_every: int = _f(10, "chunks between checkpoints", 1, 1 << 30)
+    pretrain_samples: int = _f(2000, "supervised pre-training states (Sect. 3.1)", 1, 1 << 24)
+    pretrain_epochs: int = _f(100, "supervised pre-training epochs", 0, 100_000)
+    pretrain_batch: int = _f(64, "supervised pre-training minibatch", 1, 1 << 20)
+    pretrain_lr: float = _f(1e-3, "supervised pre-training Adam learning rate", 0.0, 1.0, lo_open=True)
+    eval_episodes: int = _f(64, "evaluation episodes from the start line (deterministic policy)", 1, 1 << 20)
+
+
+@dataclasses.dataclass(frozen=True)
 class Config:
     """The whole configuration of a salamander_mjx run."""
 
@@ -118,6 +151,8 @@ class Config:
     cpg: CPGConfig = dataclasses.field(default_factory=CPGConfig)
     terrain: TerrainConfig = dataclasses.field(default_factory=TerrainConfig)
     task: TaskConfig = dataclasses.field(default_factory=TaskConfig)
+    ddpg: DDPGConfig = dataclasses.field(default_factory=DDPGConfig)
+    train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
     seed: int = _f(0, "master random seed", 0, 2**31 - 1)
 
     @property
@@ -202,6 +237,12 @@ def _cross_checks(cfg: Config) -> None:
             f"sim.ctrl_dt={s.ctrl_dt!r}: must be a whole multiple (>= 1) of sim.sim_dt={s.sim_dt!r}")
     if t.mud_end <= t.mud_start:
         raise ConfigError(f"terrain.mud_end={t.mud_end!r}: must be greater than terrain.mud_start={t.mud_start!r}")
+    if cfg.ddpg.batch_size > cfg.ddpg.replay_capacity:
+        raise ConfigError(f"ddpg.batch_size={cfg.ddpg.batch_size!r}: must not exceed ddpg.replay_capacity="
+                          f"{cfg.ddpg.replay_capacity!r}")
+    if cfg.train.num_envs > cfg.ddpg.replay_capacity:
+        raise ConfigError(f"train.num_envs={cfg.train.num_envs!r}: must not exceed ddpg.replay_capacity="
+                          f"{cfg.ddpg.replay_capacity!r} (one batched step is inserted at once)")
     for part in ("body", "limb"):
         lo, hi = getattr(c, f"{part}_d_low"), getattr(c, f"{part}_d_high")
         if hi <= lo:

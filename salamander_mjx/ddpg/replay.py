@@ -38,8 +38,8 @@ def finite_mask(batch: Transition) -> jax.Array:
     return jnp.all(jnp.stack(ok), axis=0)
 
 
-def replay_add(state: ReplayState, batch: Transition) -> ReplayState:
-    """Insert the finite transitions of a batch [n] (non-finite ones are dropped), wrapping around.
+def replay_add(state: ReplayState, batch: Transition, valid: jax.Array | None = None) -> ReplayState:
+    """Insert the finite (and `valid` [n], if given) transitions of a batch [n], wrapping around.
 
     The valid rows are compacted to the front (stable order), so the buffer only ever holds
     finite data; n must not exceed the capacity.
@@ -49,6 +49,8 @@ def replay_add(state: ReplayState, batch: Transition) -> ReplayState:
     if n > capacity:
         raise ValueError(f"replay_add: batch of {n} transitions exceeds capacity {capacity}")
     ok = finite_mask(batch)
+    if valid is not None:
+        ok = ok & valid
     order = jnp.argsort(~ok, stable=True)  # valid rows first
     k = jnp.sum(ok).astype(jnp.int32)
     rows = jax.tree.map(lambda x: x[order], batch)

@@ -1,0 +1,19 @@
+# Tiny configuration for tests: a few envs, a few chunks, small networks' workload.
+sim:
+  ctrl_dt: 0.02
+task:
+  episode_length_s: 0.2
+ddpg:
+  batch_size: 32
+  replay_capacity: 2000
+  updates_per_step: 1
+  warmup_steps: 2
+train:
+  num_envs: 4
+  total_env_steps: 96
+  steps_per_chunk: 4
+  checkpoint_every: 2
+  pretrain_samples: 128
+  pretrain_epochs: 2
+  pretrain_batch: 32
+  eval_episodes: 2

@@ -1,0 +1,225 @@
+"""DDPG training of thousands of salamanders: pre-training, jitted collect-and-update chunks, eval.
+
+`make_train(cfg)` returns pure, jittable functions (PureJaxRL / Brax style):
+  init(key) -> TrainState                 networks (actor from supervised pre-training), replay, envs
+  chunk(state) -> (state, stats)          lax.scan over `train.steps_per_chunk` batched env steps,
+                                          each followed by `ddpg.updates_per_step` gradient updates
+The impure outer loop (progress, logs, checkpoints, signals) is experiments/train.py.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from salamander_mjx import cpg, parallel
+from salamander_mjx.config import Config
+from salamander_mjx.ddpg import learner, networks, noise, optim, replay
+from salamander_mjx.env import SalamanderEnv
+
+DRIVE = cpg.PARAM_NAMES.index("drive")
+
+
+class TrainState(NamedTuple):
+    """Everything a run needs to continue bitwise: saved whole in checkpoints."""
+
+    ddpg: learner.DDPGState
+    replay: replay.ReplayState
+    env_state: object  # brax State, batched [num_envs]
+    noise: jax.Array  # [num_envs, 26] OU state (normalized action units)
+    key: jax.Array  # PRNG key
+    env_steps: jax.Array  # int32 [] batched env steps taken
+    updates: jax.Array  # int32 [] gradient updates done
+    ep_return: jax.Array  # [num_envs] return of the running episode
+    ep_qmax: jax.Array  # [num_envs] max Q(s, a) of the running episode
+
+
+def hyperparams(cfg: Config) -> learner.Hyperparams:
+    d = cfg.ddpg
+    return learner.Hyperparams(d.actor_lr, d.critic_lr, d.gamma, d.tau)
+
+
+def noise_params(cfg: Config):
+    """OU (mu, beta, sigma) per action dimension [26], in normalized action units."""
+    scale = 2.0 / (cpg.PARAM_HIGH - cpg.PARAM_LOW)  # physical -> normalized
+    d = cfg.ddpg
+    mu = np.zeros(26, np.float32)
+    sigma = np.full(26, d.noise_sigma_other, np.float32)
+    mu[DRIVE] = d.noise_mu * scale[DRIVE]
+    sigma[DRIVE] = d.noise_sigma * scale[DRIVE]
+    return jnp.asarray(mu), jnp.float32(d.noise_beta), jnp.asarray(sigma)
+
+
+def pretrain_dataset(cfg: Config, key: jax.Array):
+    """Sect. 3.1: random states on firm ground (x in [-1, 1], y in [-0.5, 6] m, planar velocities
+    in [-0.3, 0.3] m/s, ground one-hot) labelled with the Table 1 ground parameters (as actions)."""
+    n = cfg.train.pretrain_samples
+    kx, ky, kv = jax.random.split(key, 3)
+    x = jax.random.uniform(kx, (n, 1), minval=-1.0, maxval=1.0)
+    y = jax.random.uniform(ky, (n, 1), minval=-0.5, maxval=6.0)
+    v = jax.random.uniform(kv, (n, 2), minval=-0.3, maxval=0.3)
+    onehot = jnp.tile(jnp.array([[1.0, 0.0, 0.0]]), (n, 1))
+    obs = jnp.concatenate([onehot, x, y, v], axis=1)
+    label = jnp.broadcast_to(cpg.to_action(cpg.PAPER_GROUND), (n, 26))
+    return obs, label
+
+
+def pretrain(cfg: Config, key: jax.Array):
+    """Supervised pre-training of the actor on PAPER_GROUND (MSE, Adam). Returns (actor, losses
+    [epochs] mean training MSE per epoch)."""
+    t = cfg.train
+    k_data, k_init, k_shuffle = jax.random.split(key, 3)
+    obs, label = pretrain_dataset(cfg, k_data)
+    actor = networks.actor_init(k_init)
+    n_batches = max(1, t.pretrain_samples // t.pretrain_batch)
+
+    def loss_fn(p, o, y):
+        return jnp.mean((networks.actor_apply(p, o) - y) ** 2)
+
+    def epoch(carry, k):
+        p, opt = carry
+        perm = jax.random.permutation(k, t.pretrain_samples)[: n_batches * t.pretrain_batch]
+        perm = perm.reshape(n_batches, t.pretrain_batch)
+
+        def batch(carry, idx):
+            p, opt = carry
+            loss, g = jax.value_and_grad(loss_fn)(p, obs[idx], label[idx])
+            p, opt = optim.adam_update(g, opt, p, t.pretrain_lr)
+            return (p, opt), loss
+
+        (p, opt), losses = jax.lax.scan(batch, (p, opt), perm)
+        return (p, opt), jnp.mean(losses)
+
+    (actor, _), losses = jax.jit(lambda a, ks: jax.lax.scan(epoch, (a, optim.adam_init(a)), ks))(
+        actor, jax.random.split(k_shuffle, t.pretrain_epochs))
+    return actor, np.asarray(losses)
+
+
+class TrainFns(NamedTuple):
+    init: object
+    chunk: object
+    env: SalamanderEnv
+
+
+def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
+    """Pure training functions for `cfg` (see module docstring)."""
+    env = env or SalamanderEnv(cfg)
+    n, d, t = cfg.train.num_envs, cfg.ddpg, cfg.train
+    hp = hyperparams(cfg)
+    mu, beta, sigma = noise_params(cfg)
+    v_reset = jax.vmap(env.reset)
+    v_step = jax.vmap(env.step)
+
+    def init(key: jax.Array, actor=None) -> TrainState:
+        k_net, k_env, k_run = jax.random.split(key, 3)
+        ddpg = learner.init(k_net, env.observation_size, env.action_size, actor=actor)
+        buf = replay.replay_init(d.replay_capacity, env.observation_size, env.action_size)
+        env_state = v_reset(jax.random.split(k_env, n))
+        z = jnp.zeros(n, jnp.float32)
+        ts = TrainState(ddpg, buf, env_state, jnp.broadcast_to(mu, (n, 26)).astype(jnp.float32), k_run,
+                        jnp.int32(0), jnp.int32(0), z, jnp.full(n, -jnp.inf, jnp.float32))
+        return ts
+
+    def one_step(ts: TrainState, _):
+        key, k_noise, k_upd = jax.random.split(ts.key, 3)
+        s = ts.env_state
+        obs = s.obs
+        a_pi = networks.actor_apply(ts.ddpg.actor, obs)
+        x = noise.ou_step(ts.noise, k_noise, mu, beta, sigma, env.dt)
+        a = jnp.clip(a_pi + x, -1.0, 1.0)
+        nxt = v_step(s, a)
+        bad = nxt.info["bad_state"] > 0
+        truncated = nxt.info["truncation"] > 0
+        done = nxt.done > 0
+        terminated = (done & ~truncated).astype(jnp.float32)
+        tr = replay.Transition(obs, a, nxt.reward, nxt.obs, terminated)
+        buf = replay.replay_add(ts.replay, tr, valid=~bad)
+        q = networks.critic_apply(ts.ddpg.critic, obs, a)
+        ep_return = ts.ep_return + nxt.reward
+        ep_qmax = jnp.maximum(ts.ep_qmax, q)
+        stats = {"done": done, "return": ep_return, "qmax": ep_qmax, "reached": nxt.info["reached"] > 0,
+                 "progress": nxt.obs[:, 4], "bad": bad, "reward": nxt.reward, "drive": cpg.from_action(a)[:, DRIVE],
+                 "in_mud": nxt.obs[:, 1]}
+        # Auto-reset finished envs to the start line (their terrain is kept).
+        fresh = v_reset(nxt.info["rng"], nxt.info["terrain"])
+        pick = lambda f, c: jnp.where(done.reshape((-1,) + (1,) * (c.ndim - 1)), f, c)  # noqa: E731
+        env_state = jax.tree.map(pick, fresh, nxt)
+        ep_return = jnp.where(done, 0.0, ep_return)
+        ep_qmax = jnp.where(done, -jnp.inf, ep_qmax)
+        env_steps = ts.env_steps + 1
+
+        def updates(ddpg):
+            def body(ddpg, k):
+                return learner.update(ddpg, replay.replay_sample(buf, k, d.batch_size), hp)
+            return jax.lax.scan(body, ddpg, jax.random.split(k_upd, d.updates_per_step))
+
+        def no_updates(ddpg):
+            z = jnp.zeros(d.updates_per_step, jnp.float32)
+            return ddpg, {"critic_loss": z, "actor_loss": z, "q_mean": z, "q_max": z}
+
+        ready = (env_steps > d.warmup_steps) & (buf.size >= d.batch_size) & (d.updates_per_step > 0)
+        ddpg, m = jax.lax.cond(ready, updates, no_updates, ts.ddpg)
+        stats.update({k: jnp.mean(v) for k, v in m.items()})
+        stats["updated"] = ready
+        ts = TrainState(ddpg, buf, env_state, x, key, env_steps,
+                        ts.updates + jnp.where(ready, d.updates_per_step, 0).astype(jnp.int32), ep_return, ep_qmax)
+        return ts, stats
+
+    def chunk(ts: TrainState):
+        return jax.lax.scan(one_step, ts, None, length=t.steps_per_chunk)
+
+    return TrainFns(init, chunk, env)
+
+
+def place(ts: TrainState) -> TrainState:
+    """Shard the env-batched parts of the state over the devices (one CPU device per core)."""
+    if jax.device_count() == 1:
+        return ts
+    env_state, nz, ret, qm = parallel.shard_envs((ts.env_state, ts.noise, ts.ep_return, ts.ep_qmax))
+    return ts._replace(env_state=env_state, noise=nz, ep_return=ret, ep_qmax=qm)
+
+
+def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
+    """Deterministic episodes from the start line; `policy(obs [n, 7]) -> action [n, 26]`.
+
+    Returns dict: success_rate, reached [n], progress [n], time_to_target [n] (nan if not
+    reached), mean_params_ground / mean_params_mud [26] (physical units, Table 1 order; nan if the
+    policy never saw that terrain), trace (xy [T, n, 2], drive [T, n]) for plots.
+    """
+    n_steps = int(round(cfg.task.episode_length_s / env.dt))
+    s0 = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(cfg.seed), n_episodes))
+
+    def body(carry, _):
+        s, alive = carry
+        a = policy(s.obs)
+        p = cpg.from_action(a)
+        nxt = jax.vmap(env.step)(s, a)
+        out = {"alive": alive, "reached": (nxt.info["reached"] > 0) & alive, "params": p,
+               "mud": s.obs[:, 1] > 0.5, "xy": nxt.obs[:, 3:5]}
+        return (nxt, alive & ~(nxt.done > 0)), out
+
+    run = jax.jit(lambda s: jax.lax.scan(body, (s, jnp.ones(n_episodes, bool)), None, length=n_steps)[1])
+    o = jax.tree.map(np.asarray, run(s0))
+    reached = o["reached"].any(axis=0)
+    first = np.where(reached, o["reached"].argmax(axis=0) + 1, -1)
+    alive, mud = o["alive"], o["mud"]
+
+    def mean_params(mask):
+        w = (mask & alive)[..., None]
+        cnt = w.sum(axis=(0, 1))
+        return np.where(cnt > 0, (o["params"] * w).sum(axis=(0, 1)) / np.maximum(cnt, 1), np.nan)
+
+    xy = o["xy"]
+    last = np.where(reached, first - 1, n_steps - 1)
+    return {
+        "success_rate": float(reached.mean()),
+        "reached": reached,
+        "progress": xy[last, np.arange(n_episodes), 1] - np.asarray(s0.obs[:, 4]),
+        "time_to_target": np.where(reached, first * env.dt, np.nan),
+        "mean_params_ground": mean_params(~mud),
+        "mean_params_mud": mean_params(mud),
+        "trace": {"xy": xy, "drive": o["params"][:, :, DRIVE]},
+    }

@@ -1,0 +1,87 @@
+"""experiments.train end to end on the smoke config: outputs, kill-and-resume equivalence, bad input."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def _train(*args, env=None, timeout=600):
+    e = dict(os.environ, **(env or {}))
+    e.setdefault("SALAMANDER_CPU_DEVICES", "1")
+    return subprocess.run([sys.executable, "-m", "experiments.train", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT, env=e)
+
+
+def _arrays(npz):
+    with np.load(npz, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.fixture(scope="module")
+def golden(tmp_path_factory):
+    run = tmp_path_factory.mktemp("golden") / "run"
+    p = _train("--config", "smoke", "--out", str(run))
+    assert p.returncode == 0, p.stderr[-3000:]
+    return run
+
+
+def test_smoke_run_writes_everything(golden):
+    for f in ("config.yaml", "metrics.jsonl", "eval.json", "pretrain_loss.json", "checkpoints/LATEST"):
+        assert (golden / f).is_file(), f
+    for f in ("pretrain_loss", "episode_reward", "episode_max_q", "progress"):
+        assert (golden / "plots" / f"{f}.png").stat().st_size > 1000
+    ev = json.loads((golden / "eval.json").read_text())
+    for k in ("success_rate", "baseline_success_rate", "mean_params_ground", "mean_params_mud"):
+        assert k in ev
+    assert len(ev["mean_params_ground"]) == 26
+    rows = [json.loads(x) for x in (golden / "metrics.jsonl").read_text().splitlines()]
+    assert [r["chunk"] for r in rows] == list(range(1, 7))
+    assert rows[-1]["updates"] > 0 and sum(r["episodes"] for r in rows) > 0
+    losses = json.loads((golden / "pretrain_loss.json").read_text())
+    assert losses[-1] < losses[0]
+
+
+def test_sigkill_then_resume_is_bitwise_identical(golden, tmp_path):
+    run = tmp_path / "run"
+    p = _train("--config", "smoke", "--out", str(run), env={"SALAMANDER_FAULT_AFTER_CHUNK": "3"})
+    assert p.returncode != 0  # killed by SIGKILL after chunk 3 (last checkpoint: chunk 2)
+    assert (run / "checkpoints" / "LATEST").read_text().strip() == "ckpt_00000002"
+    p = _train("--resume", str(run))
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "resumed" in p.stdout
+    a = _arrays(golden / "checkpoints" / "ckpt_00000006.npz")
+    b = _arrays(run / "checkpoints" / "ckpt_00000006.npz")
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    rows = [json.loads(x)["chunk"] for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert rows == list(range(1, 7))  # no duplicated or missing log rows
+
+
+def test_corrupt_checkpoint_is_refused(golden, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(golden, run)
+    npz = run / "checkpoints" / "ckpt_00000006.npz"
+    npz.write_bytes(npz.read_bytes()[:-100])
+    p = _train("--resume", str(run))
+    assert p.returncode == 2
+    assert "corrupt" in p.stderr and "ckpt_00000006" in p.stderr
+
+
+@pytest.mark.parametrize("override, expect", [("ddpg.tau=-1", "ddpg.tau=-1.0"),
+                                              ("ddpg.tua=0.1", "ddpg.tua")])
+def test_bad_override_exits_with_one_line(override, expect, tmp_path):
+    p = _train("--config", "smoke", "--out", str(tmp_path / "r"), override, timeout=120)
+    assert p.returncode == 2
+    lines = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and expect in lines[0], p.stderr
+    assert not (tmp_path / "r").exists()
