@@ -105,7 +105,7 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
         pre_path.write_text(json.dumps([float(x) for x in losses]))
         print(f"pre-training: {len(losses)} epochs, MSE {losses[0]:.4f} -> {losses[-1]:.6f}" if len(losses) else
               "pre-training: 0 epochs", flush=True)
-    ts = fns.init(k_init, actor=actor)
+    ts = jax.jit(fns.init)(k_init, actor)
     start_chunk = 0
     if resume:
         path = checkpoint.latest(ckdir)
@@ -128,7 +128,7 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
     try:
         while chunk < n_chunks:
             t0 = time.time()
-            ts, stats = chunk_fn(ts)
+            ts, stats = chunk_fn(T.place(ts))
             stats = jax.tree.map(np.asarray, stats)
             chunk += 1
             if first_step_s is None:

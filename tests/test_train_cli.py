@@ -85,3 +85,46 @@ def test_bad_override_exits_with_one_line(override, expect, tmp_path):
     lines = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and expect in lines[0], p.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_sigterm_saves_and_exits_cleanly(tmp_path):
+    import signal
+    import time
+
+    run = tmp_path / "run"
+    e = dict(os.environ, SALAMANDER_CPU_DEVICES="1")
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.train", "--config", "smoke", "--out", str(run),
+                             "train.total_env_steps=100000"], cwd=ROOT, env=e,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 300
+        while time.time() < deadline:  # wait for the first finished chunk
+            m = run / "metrics.jsonl"
+            if m.is_file() and m.read_text().strip():
+                break
+            time.sleep(0.5)
+        else:
+            pytest.fail("no chunk finished within 300 s")
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err[-2000:]
+    assert "stop requested" in out
+    assert (run / "checkpoints" / "LATEST").is_file()
+
+
+def test_chunk_compiles_once_across_calls():
+    import jax
+
+    import salamander_mjx as sm
+    from salamander_mjx.ddpg import train as T
+
+    cfg = sm.load_config("smoke")
+    fns = T.make_train(cfg)
+    ts = jax.jit(fns.init)(jax.random.PRNGKey(0), None)
+    f = jax.jit(fns.chunk, donate_argnums=0)
+    for _ in range(3):
+        ts, _ = f(T.place(ts))
+    assert f._cache_size() == 1

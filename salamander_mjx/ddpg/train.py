@@ -19,6 +19,7 @@ from salamander_mjx import cpg, parallel
 from salamander_mjx.config import Config
 from salamander_mjx.ddpg import learner, networks, noise, optim, replay
 from salamander_mjx.env import SalamanderEnv
+from jax.sharding import NamedSharding, PartitionSpec
 
 DRIVE = cpg.PARAM_NAMES.index("drive")
 
@@ -175,10 +176,16 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
 
 
 def place(ts: TrainState) -> TrainState:
-    """Shard the env-batched parts of the state over the devices (one CPU device per core)."""
+    """Commit the state to the devices: env-batched parts sharded (one CPU device per core), the
+    rest replicated. Applied to every chunk's input so that its placement, and so the compiled
+    chunk, never changes between calls (an uncommitted input compiles a second executable)."""
     if jax.device_count() == 1:
-        return ts
-    env_state, nz, ret, qm = parallel.shard_envs((ts.env_state, ts.noise, ts.ep_return, ts.ep_qmax))
+        return jax.device_put(ts, jax.devices()[0])
+    sh = parallel.env_sharding()
+    rep = NamedSharding(sh.mesh, PartitionSpec())
+    parallel.check_divisible(ts.noise.shape[0])
+    ts = jax.device_put(ts, rep)
+    env_state, nz, ret, qm = jax.device_put((ts.env_state, ts.noise, ts.ep_return, ts.ep_qmax), sh)
     return ts._replace(env_state=env_state, noise=nz, ep_return=ret, ep_qmax=qm)
 
 

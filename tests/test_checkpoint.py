@@ -1,0 +1,47 @@
+"""Checkpoint files: round trip, corruption and incompatibility are refused with a clear message."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from salamander_mjx import checkpoint
+
+
+def _state(n=4):
+    return {"actor": [jnp.arange(6.0).reshape(2, 3)], "buf": {"pos": jnp.int32(3), "data": jnp.ones((n, 2))},
+            "key": jnp.array([1, 2], jnp.uint32)}
+
+
+def test_roundtrip_bitwise_and_latest(tmp_path):
+    s = _state()
+    checkpoint.save(tmp_path, 1, s, {"a": 1})
+    p = checkpoint.save(tmp_path, 2, s, {"a": 1})
+    checkpoint.save(tmp_path, 3, s, {"a": 1})
+    assert checkpoint.latest(tmp_path).name == "ckpt_00000003.npz"
+    assert not p.with_name("ckpt_00000001.npz").exists()  # only the newest two are kept
+    out, manifest = checkpoint.load(checkpoint.latest(tmp_path), s)
+    assert manifest["chunk"] == 3 and manifest["config"] == {"a": 1}
+    for a, b in zip(np.asarray(out["buf"]["data"]), np.asarray(s["buf"]["data"])):
+        np.testing.assert_array_equal(a, b)
+    assert out["key"].dtype == np.uint32
+
+
+def test_corrupt_file_refused(tmp_path):
+    p = checkpoint.save(tmp_path, 1, _state(), {})
+    p.write_bytes(p.read_bytes() + b"junk")
+    with pytest.raises(ValueError, match="corrupt"):
+        checkpoint.load(p, _state())
+
+
+def test_incompatible_shape_names_the_leaf(tmp_path):
+    p = checkpoint.save(tmp_path, 1, _state(n=4), {})
+    with pytest.raises(ValueError, match=r"incompatible leaf \['buf'\]\['data'\].*\[4, 2\].*\[8, 2\]"):
+        checkpoint.load(p, _state(n=8))
+
+
+def test_incompatible_structure_refused(tmp_path):
+    p = checkpoint.save(tmp_path, 1, _state(), {})
+    other = _state()
+    other["extra"] = jnp.zeros(1)
+    with pytest.raises(ValueError, match="incompatible structure"):
+        checkpoint.load(p, other)
