@@ -175,6 +175,42 @@ def _subprocess_json(script, *args, timeout=900):
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+def _train_startup(cache_dir: str, config: str, overrides, n_chunk_lines: int = 2, timeout: float = 900):
+    """Launch `python -m experiments.train` in a fresh process with cache `cache_dir`; read its
+    'ready:' line and the first chunk lines, then stop it. Returns figures or {'error': ...}."""
+    import re
+    import shutil
+
+    root = pathlib.Path(__file__).resolve().parent.parent
+    out = pathlib.Path(tempfile.mkdtemp(prefix="bench_train_"))
+    env = dict(os.environ, SALAMANDER_JAX_CACHE=cache_dir)
+    t0 = time.time()
+    p = subprocess.Popen([sys.executable, "-m", "experiments.train", "--config", config, "--out", str(out / "run"),
+                          *overrides], cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                         text=True)
+    res, chunks = {}, []
+    try:
+        for line in p.stdout:
+            if time.time() - t0 > timeout:
+                break
+            m = re.match(r"ready: train chunk compiled in ([\d.]+) s, ([\d.]+) s after launch", line)
+            if m:
+                res.update(train_chunk_compile_s=float(m.group(1)), ready_s=float(m.group(2)))
+            m = re.match(r"chunk \d+/\d+ env_steps (\d+) updates (\d+) .*\[([\d.]+) env steps/s\]", line)
+            if m:
+                chunks.append((int(m.group(1)), int(m.group(2)), float(m.group(3)), time.time() - t0))
+                if len(chunks) >= n_chunk_lines:
+                    break
+    finally:
+        p.kill()
+        p.wait()
+        shutil.rmtree(out, ignore_errors=True)
+    if "ready_s" not in res or not chunks:
+        return {"error": "experiments.train did not report readiness and a chunk in time"}
+    res["chunks"] = chunks
+    return res
+
+
 def main(argv=None) -> int:
     args = _parse(argv)
     if args.cpu_devices < 1:
@@ -252,13 +288,36 @@ def main(argv=None) -> int:
         ov = json.dumps(list(args.overrides))
         cold = _subprocess_json(_COMPILE_SCRIPT, cache, args.config, ov)
         warm = _subprocess_json(_COMPILE_SCRIPT, cache, args.config, ov)
-    out["compile"] = {"cold": cold, "warm": warm,
-                      "train": "not measured: experiments.train does not exist yet (issue 4)"}
+    out["compile"] = {"cold": cold, "warm": warm}
     print(f"\nenv step compile (64 envs, fresh process): cold {cold}, warm cache {warm}")
-    print("train step compile / start-to-first-training-step / DDPG loop figures: not measured yet "
-          "(experiments.train is issue 4)")
 
-    # 6. Peak memory at 4096 envs.
+    # 6. The training loop: start-up cold and warm, then its throughput and share of physics.
+    if not quick:
+        with tempfile.TemporaryDirectory() as cache:
+            t_cold = _train_startup(cache, args.config, args.overrides, n_chunk_lines=1)
+            t_warm = _train_startup(cache, args.config, args.overrides, n_chunk_lines=3)
+        tc = sm.load_config(args.config, args.overrides)
+        train = {"cold": t_cold, "warm": t_warm}
+        if "chunks" in t_warm and len(t_warm["chunks"]) >= 2:
+            (e0, u0, _, w0), (e1, u1, sps, w1) = t_warm["chunks"][-2], t_warm["chunks"][-1]
+            batched_per_s = sps / tc.train.num_envs
+            phys = next((r["mjx_sps_sharded"] if r["mjx_sps_sharded"] == r["mjx_sps_sharded"] else r["mjx_sps_1dev"])
+                        for r in rows if r["envs"] == max(x["envs"] for x in rows if x["envs"] <= tc.train.num_envs))
+            phys_share = sps * tc.n_substeps / phys
+            train.update(env_steps_per_s=sps, updates_per_s=batched_per_s * tc.ddpg.updates_per_step,
+                         physics_share=phys_share,
+                         first_step_s=t_warm["ready_s"] + 1.0 / batched_per_s)
+            print(f"\ntraining loop ({tc.train.num_envs} envs, {tc.ddpg.updates_per_step} updates of batch "
+                  f"{tc.ddpg.batch_size} per step): {sps:.0f} env steps/s, {train['updates_per_s']:.1f} updates/s; "
+                  f"physics share {100 * phys_share:.0f} % (pure physics at this batch: {phys:.0f} steps/s)")
+            print(f"train start-up: cold {t_cold.get('ready_s')} s to a compiled chunk (chunk compile "
+                  f"{t_cold.get('train_chunk_compile_s')} s); warm cache {t_warm['ready_s']:.1f} s "
+                  f"(compile {t_warm['train_chunk_compile_s']:.1f} s); first training step ~{train['first_step_s']:.1f} s")
+        else:
+            print(f"\ntraining loop: not measured ({t_cold}, {t_warm})")
+        out["train"] = train
+
+    # 7. Peak memory at 4096 envs.
     if not quick:
         with tempfile.TemporaryDirectory() as cache:
             mem = _subprocess_json(_MEMORY_SCRIPT, cache, args.config, json.dumps(list(args.overrides)))

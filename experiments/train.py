@@ -9,13 +9,16 @@ continues a run from its latest checkpoint (bitwise identical to an uninterrupte
 
 from __future__ import annotations
 
+import time
+
+_T_LAUNCH = time.time()  # noqa: E402  (start-up time is a reported figure)
+
 import argparse
 import json
 import os
 import pathlib
 import signal
 import sys
-import time
 
 import numpy as np
 import yaml
@@ -119,6 +122,10 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
         _truncate_metrics(run / "metrics.jsonl", start_chunk)
         print(f"resumed {run} at chunk {start_chunk}/{n_chunks}", flush=True)
     ts = T.place(ts)
+    t_c = time.time()
+    chunk_fn = chunk_fn.lower(ts).compile()  # ahead of time: the compile cost is reported, not hidden
+    ready_s = time.time() - _T_LAUNCH
+    print(f"ready: train chunk compiled in {time.time() - t_c:.1f} s, {ready_s:.1f} s after launch", flush=True)
 
     writer = _tensorboard(run)
     metrics_f = open(run / "metrics.jsonl", "a")
@@ -174,6 +181,7 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
         "paper_ground": _listify(sm.cpg.PAPER_GROUND), "paper_mud": _listify(sm.cpg.PAPER_MUD),
         "env_steps": int(ts.env_steps) * cfg.train.num_envs, "updates": int(ts.updates),
         "wall_time_s": time.time() - t_start, "time_to_first_chunk_s": first_step_s,
+        "ready_s": ready_s,
     }
     (run / "eval.json").write_text(json.dumps(result, indent=1))
     _plots(run, losses, episodes, ev, base, cfg)
