@@ -27,3 +27,16 @@ def setup_jax(cache_dir: str | None = None) -> None:
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+
+
+def cli_config(name: str, overrides):
+    """Load a config for a command line; on a bad key or value print one `error:` line, return None."""
+    import sys
+
+    import salamander_mjx as sm
+
+    try:
+        return sm.load_config(name, overrides)
+    except sm.ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return None

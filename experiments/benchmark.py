@@ -216,7 +216,7 @@ def main(argv=None) -> int:
     if args.cpu_devices < 1:
         print(f"error: --cpu-devices={args.cpu_devices}: must be >= 1", file=sys.stderr)
         return 2
-    from experiments._setup import set_cpu_devices, setup_jax
+    from experiments._setup import cli_config, set_cpu_devices, setup_jax
 
     set_cpu_devices(args.cpu_devices)  # must happen before JAX initialises
     setup_jax()
@@ -225,10 +225,8 @@ def main(argv=None) -> int:
 
     import salamander_mjx as sm
 
-    try:
-        cfg = sm.load_config(args.config, args.overrides)
-    except sm.ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
+    cfg = cli_config(args.config, args.overrides)
+    if cfg is None:
         return 2
     quick = args.quick
     n_steps = 50 if quick else 100
@@ -299,7 +297,7 @@ def main(argv=None) -> int:
         tc = sm.load_config(args.config, args.overrides)
         train = {"cold": t_cold, "warm": t_warm}
         if "chunks" in t_warm and len(t_warm["chunks"]) >= 2:
-            (e0, u0, _, w0), (e1, u1, sps, w1) = t_warm["chunks"][-2], t_warm["chunks"][-1]
+            sps = t_warm["chunks"][-1][2]  # steady state: the last chunk line read
             batched_per_s = sps / tc.train.num_envs
             phys = next((r["mjx_sps_sharded"] if r["mjx_sps_sharded"] == r["mjx_sps_sharded"] else r["mjx_sps_1dev"])
                         for r in rows if r["envs"] == max(x["envs"] for x in rows if x["envs"] <= tc.train.num_envs))

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from experiments._setup import set_cpu_devices, setup_jax
+from experiments._setup import cli_config, set_cpu_devices, setup_jax
 
 FAR = 1.0e4  # [m] a mud boundary far beyond any 20 s rollout
 
@@ -50,10 +50,8 @@ def main(argv=None) -> int:
     setup_jax()
     import salamander_mjx as sm
 
-    try:
-        cfg = sm.load_config(args.config, args.overrides)
-    except sm.ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
+    cfg = cli_config(args.config, args.overrides)
+    if cfg is None:
         return 2
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

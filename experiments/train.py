@@ -48,7 +48,7 @@ def main(argv=None) -> int:
     set_cpu_devices()
     setup_jax()
     import salamander_mjx as sm
-    from salamander_mjx import checkpoint, config as C
+    from salamander_mjx import config as C
 
     try:
         if args.resume:

@@ -50,7 +50,7 @@ def mjcf(cfg: Config) -> str:
         limbs = "".join(limb_xml(i) for i in range(C.N_LIMBS) if C.LIMB_PARENT[i] == k)
         head = ""
         if k == 0:
-            head = f"""
+            head = """
       <freejoint name="root"/>"""
         else:
             head = f"""

@@ -3,7 +3,6 @@ driven to the origin (double integrator, quadratic cost), 64 parallel envs, well
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from salamander_mjx.ddpg import learner, networks, noise, replay
 
