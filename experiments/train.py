@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 
-_T_LAUNCH = time.time()  # noqa: E402  (start-up time is a reported figure)
+_T_LAUNCH = time.time()  # start-up time is a reported figure
 
 import argparse
 import json

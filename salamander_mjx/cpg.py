@@ -258,12 +258,12 @@ def _simulate_impl(params, n, dt, cfg):
         return s, (body_setpoints(u, s), limb_phase(s, cfg.limb_gain), s.phase)
 
     s0 = initial_state()
-    _, (b, l, ph) = jax.lax.scan(body, s0, None, length=n)
+    _, (b, limb, ph) = jax.lax.scan(body, s0, None, length=n)
     b = jnp.concatenate([body_setpoints(u, s0)[None], b])
-    l = jnp.concatenate([limb_phase(s0, cfg.limb_gain)[None], l])
+    limb = jnp.concatenate([limb_phase(s0, cfg.limb_gain)[None], limb])
     ph = jnp.concatenate([s0.phase[None], ph])
     t = jnp.arange(n + 1, dtype=jnp.float32) * dt
-    return t, jnp.concatenate([b, l], axis=1), ph
+    return t, jnp.concatenate([b, limb], axis=1), ph
 
 
 _simulate = jax.jit(_simulate_impl, static_argnums=(1, 2, 3))
