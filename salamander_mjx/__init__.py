@@ -1,17 +1,19 @@
 """salamander_mjx: a salamander robot crossing ground into mud, CPG + MJX + pure-JAX learning.
 
 Public API (used by notebooks, experiments and tests):
-  load_config, make_env, open_loop, cpg (PARAM_NAMES, PAPER_GROUND, PAPER_MUD, to_action,
+  load_config, make_env, open_loop, sweep, as_controller, cpg (PARAM_NAMES, PAPER_GROUND, PAPER_MUD, to_action,
   from_action, simulate), terrain, Config.
 """
 
 from salamander_mjx import config, cpg, terrain
 from salamander_mjx.config import Config, ConfigError, load_config
 from salamander_mjx.env import SalamanderEnv
+from salamander_mjx.controller import Controller, as_controller
 from salamander_mjx.rollout import open_loop
+from salamander_mjx.sweeps import sweep
 
-__all__ = ["Config", "ConfigError", "SalamanderEnv", "config", "cpg", "load_config", "make_env",
-           "open_loop", "terrain"]
+__all__ = ["Config", "ConfigError", "Controller", "SalamanderEnv", "as_controller", "config", "cpg", "load_config",
+           "make_env", "open_loop", "sweep", "terrain"]
 
 
 def make_env(cfg: Config | None = None) -> SalamanderEnv:

@@ -128,3 +128,15 @@ def test_chunk_compiles_once_across_calls():
     for _ in range(3):
         ts, _ = f(T.place(ts))
     assert f._cache_size() == 1
+
+
+def test_run_directory_is_a_sweep_controller(golden):
+    """The trained actor loads from a run directory (sha256 checked) and drives a sweep."""
+    import salamander_mjx as sm
+
+    ctrl = sm.as_controller(golden)
+    assert ctrl.kind == "policy" and len(ctrl.params) == 3
+    assert ctrl.params[0]["w"].shape == (7, 500) and ctrl.params[-1]["w"].shape == (300, 26)
+    cfg = sm.load_config("smoke")
+    df = sm.sweep(cfg, golden, 0.1, mud_friction=[0.3], mud_start=[-1.0])
+    assert np.isfinite(df["progress"]).all() and np.isfinite(df["mud_drive"]).all()
