@@ -77,72 +77,17 @@ def main(argv=None) -> int:
     (out / "sweep.json").write_text(json.dumps({
         "controller": ctrl.name, "duration_s": df.attrs["duration_s"], "grid": {k: list(map(float, v)) for k, v in grid.items()},
         "points": n, "wall_time_s": wall, "config": args.config, "overrides": overrides}, indent=1))
-    plot(df, out, cfg)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from salamander_mjx import plots
+
+    plots.save_sweep_figures(df, out)
     cols = [*grid, "progress", "mean_speed_ground", "mean_speed_mud", "reached", "time_to_target"]
     with __import__("pandas").option_context("display.width", 160, "display.max_rows", 40):
         print(df[cols].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
     print(f"wrote {out}/sweep.csv and plots in {wall:.1f} s", flush=True)
     return 0
-
-
-def plot(df, out: pathlib.Path, cfg) -> None:
-    """PNG plots of a sweep DataFrame into `out`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from salamander_mjx import cpg
-
-    grid = df.attrs["grid"]
-    name = df.attrs["controller"]
-    for g in grid:
-        means = df.groupby(g)[["mean_speed_ground", "mean_speed_mud", "progress"]].mean()
-        fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-        a1.plot(means.index, means["mean_speed_mud"], "o-", color="saddlebrown", label="in mud")
-        a1.plot(means.index, means["mean_speed_ground"], "s-", color="green", label="on ground")
-        a1.axhline(0, color="k", lw=0.5)
-        a1.set_xlabel(g)
-        a1.set_ylabel("mean forward speed [m/s]")
-        a1.legend()
-        a1.set_title(f"{name}: speed vs {g}" + (" (mean over other grid axes)" if len(grid) > 1 else ""))
-        a2.plot(means.index, means["progress"], "o-")
-        a2.axhline(cfg.task.target_distance, color="g", ls="--", label="target")
-        a2.set_xlabel(g)
-        a2.set_ylabel(f"progress in {df.attrs['duration_s']:g} s [m]")
-        a2.legend()
-        fig.tight_layout()
-        fig.savefig(out / f"speed_vs_{g}.png", dpi=110)
-        plt.close(fig)
-    if len(grid) >= 2:
-        g1, g2 = grid[:2]
-        piv = df.groupby([g1, g2])["mean_speed_mud"].mean().unstack(g2)
-        fig, ax = plt.subplots(figsize=(6.5, 5))
-        im = ax.imshow(piv.values, origin="lower", aspect="auto", cmap="viridis",
-                       extent=[piv.columns.min(), piv.columns.max(), piv.index.min(), piv.index.max()])
-        fig.colorbar(im, ax=ax, label="mean forward speed in mud [m/s]")
-        ax.set_xlabel(g2)
-        ax.set_ylabel(g1)
-        ax.set_title(f"{name}: mud speed over {g1} x {g2}")
-        fig.tight_layout()
-        fig.savefig(out / f"heatmap_{g1}_{g2}.png", dpi=110)
-        plt.close(fig)
-    mud_cols = [f"mud_{p}" for p in cpg.PARAM_NAMES]
-    if df[mud_cols].notna().any().any() and df[mud_cols].std().max() > 1e-6:  # the policy adapts its parameters
-        g = grid[0]
-        m = df.groupby(g)[mud_cols].mean()
-        fig, axes = plt.subplots(2, 4, figsize=(14, 6))
-        for ax, p in zip(axes.ravel(), ("drive", "body_cv1", "body_cR1", "body_cR0", "limb_cv1", "limb_cR1",
-                                         "phi_body_down", "phi_within_limb")):
-            ax.plot(m.index, m[f"mud_{p}"], "o-")
-            ax.axhline(cpg.PAPER_GROUND[cpg.PARAM_NAMES.index(p)], color="k", ls="--", lw=0.8, label="Table 1 ground")
-            ax.set_title(p)
-            ax.set_xlabel(g)
-        axes[0, 0].legend(fontsize=8)
-        fig.suptitle(f"{name}: mean CPG parameters used in mud")
-        fig.tight_layout()
-        fig.savefig(out / f"policy_params_vs_{g}.png", dpi=110)
-        plt.close(fig)
 
 
 if __name__ == "__main__":

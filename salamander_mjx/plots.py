@@ -1,0 +1,223 @@
+"""Matplotlib figures used by the commands and notebooks. Each function returns its Figure; the
+caller saves or shows it. Nothing here runs physics."""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+from salamander_mjx import constants as C
+from salamander_mjx import cpg
+
+
+def _plt():
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def cpg_traces(t, sp, title: str = "CPG setpoints"):
+    """Body joint setpoints [rad] (6) and limb setpoints (unwrapped, mod 2 pi) against time [s]."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    for k in range(6):
+        a1.plot(t, sp[:, k] + 0.6 * k, lw=0.9, label=f"joint {k + 1}")
+    a1.set_ylabel("body setpoint + 0.6 k [rad]")
+    a1.legend(fontsize=7, ncol=6, loc="upper right")
+    for k, n in enumerate(C.LIMB_NAMES):
+        a2.plot(t, np.mod(sp[:, 6 + k], 2 * np.pi), lw=0.9, label=n)
+    a2.set_ylabel("limb angle mod 2 pi [rad]")
+    a2.set_xlabel("time [s]")
+    a2.legend(fontsize=7, ncol=4, loc="upper right")
+    a1.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def rhythm(r: dict):
+    """Frequency and amplitude against drive (output of `analysis.rhythm`)."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    a1.plot(r["drive"], r["nu_body"], label="body")
+    a1.plot(r["drive"], r["nu_limb"], label="limb")
+    a1.set_xlabel("drive d")
+    a1.set_ylabel("intrinsic frequency [Hz]")
+    a1.legend()
+    a2.plot(r["drive"], r["R_body"], label="body")
+    a2.plot(r["drive"], r["R_limb"], label="limb")
+    a2.set_xlabel("drive d")
+    a2.set_ylabel("target amplitude R")
+    a2.legend()
+    a1.set_title("drive -> frequency (saturation outside the thresholds)")
+    a2.set_title("drive -> amplitude")
+    fig.tight_layout()
+    return fig
+
+
+def phase_lags(lags):
+    """Phase lag of each left body oscillator behind the head oscillator [rad]."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 3.5))
+    ax.plot(np.arange(len(lags)), lags, "o-")
+    ax.set_xlabel("left body oscillator (0 = head)")
+    ax.set_ylabel("lag behind the head [rad]")
+    ax.set_title("travelling wave along the body")
+    fig.tight_layout()
+    return fig
+
+
+def training_curves(run: dict):
+    """Pre-training loss, total reward per episode, max Q per episode, mean drive per chunk
+    (from `analysis.load_run`)."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    a = axes.ravel()
+    if run["pretrain_loss"]:
+        a[0].semilogy(np.arange(1, len(run["pretrain_loss"]) + 1), run["pretrain_loss"])
+    a[0].set_xlabel("epoch")
+    a[0].set_ylabel("MSE")
+    a[0].set_title("supervised pre-training (Fig. 9)")
+    ep = run["episodes"]
+    for ax, col, title in ((a[1], "return", "total reward per episode (Fig. 10)"), (a[2], "qmax", "max Q per episode (Fig. 11)")):
+        if len(ep) and col in ep:
+            y = ep[col].to_numpy(float)
+            ax.plot(y, ".", ms=2, alpha=0.4)
+            k = max(1, len(y) // 50)
+            ax.plot(np.convolve(y, np.ones(k) / k, mode="valid"), "r-", label=f"running mean ({k})")
+            ax.legend(fontsize=8)
+        ax.set_xlabel("episode (order of completion)")
+        ax.set_title(title)
+    m = run["metrics"]
+    if len(m) and "drive_mean" in m:
+        a[3].plot(m["env_steps"], m["drive_mean"])
+    a[3].axhline(cpg.PAPER_GROUND[cpg.PARAM_NAMES.index("drive")], color="k", ls="--", lw=0.8, label="Table 1 ground")
+    a[3].axhline(cpg.PAPER_MUD[cpg.PARAM_NAMES.index("drive")], color="saddlebrown", ls="--", lw=0.8, label="Table 1 mud")
+    a[3].set_xlabel("env steps")
+    a[3].set_ylabel("mean drive (with noise)")
+    a[3].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def joint_traces(tr: dict, t_max: float | None = None):
+    """Body joint angles and limb angles of a recorded rollout (`analysis.trace`), mud shaded."""
+    plt = _plt()
+    t = tr["time"]
+    sel = t <= (t_max if t_max is not None else t[-1])
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    for k in range(6):
+        a1.plot(t[sel], tr["joints"][sel, k] + 0.6 * k, lw=0.8)
+    a1.set_ylabel("body joint + 0.6 k [rad]")
+    for k, n in enumerate(C.LIMB_NAMES):
+        a2.plot(t[sel], tr["joints"][sel, 6 + k] / (2 * np.pi), lw=0.9, label=n)
+    a2.set_ylabel("limb revolutions")
+    a2.legend(fontsize=7, ncol=4)
+    a3.plot(t[sel], tr["girdle_xy"][sel, 1])
+    a3.set_ylabel("y [m]")
+    a3.set_xlabel("time [s]")
+    for ax in (a1, a2, a3):
+        mud = tr["terrain"][sel] > 0
+        if mud.any():
+            ax.fill_between(t[sel], 0, 1, where=mud, transform=ax.get_xaxis_transform(), color="saddlebrown", alpha=0.12)
+    a1.set_title(f"{tr['controller']}: joint traces (mud shaded)")
+    fig.tight_layout()
+    return fig
+
+
+def snapshots(tr: dict, cfg, n: int = 8):
+    """Top view of the body (link centres joined, girdles marked) at `n` evenly spaced times."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5, 8))
+    T = len(tr["time"])
+    ts = np.linspace(0, T - 1, n).astype(int)
+    cmap = plt.get_cmap("viridis")
+    ax.axhspan(cfg.terrain.mud_start, cfg.terrain.mud_end, color="saddlebrown", alpha=0.15, label="mud")
+    for j, i in enumerate(ts):
+        xy = tr["link_xy"][i]
+        c = cmap(j / max(1, n - 1))
+        ax.plot(xy[:, 0], xy[:, 1], "-o", color=c, ms=3, lw=2, label=f"t = {tr['time'][i]:.1f} s")
+        ax.plot(*xy[C.SHOULDER_LINK], "s", color=c, ms=6)
+    ax.axhline(cfg.task.target_distance, color="g", ls="--", label="target")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m] (toward the target)")
+    ax.set_title(f"{tr['controller']}: snapshots (square = shoulder)")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return fig
+
+
+def sweep_speed(df, g: str):
+    """Mean forward speed in mud and on ground, and progress, against grid parameter `g`."""
+    plt = _plt()
+    grid = df.attrs.get("grid", [g])
+    name = df.attrs.get("controller", "")
+    means = df.groupby(g)[["mean_speed_ground", "mean_speed_mud", "progress"]].mean()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    a1.plot(means.index, means["mean_speed_mud"], "o-", color="saddlebrown", label="in mud")
+    a1.plot(means.index, means["mean_speed_ground"], "s-", color="green", label="on ground")
+    a1.axhline(0, color="k", lw=0.5)
+    a1.set_xlabel(g)
+    a1.set_ylabel("mean forward speed [m/s]")
+    a1.legend()
+    a1.set_title(f"{name}: speed vs {g}" + (" (mean over other grid axes)" if len(grid) > 1 else ""))
+    a2.plot(means.index, means["progress"], "o-")
+    a2.set_xlabel(g)
+    a2.set_ylabel(f"progress in {df.attrs.get('duration_s', float('nan')):g} s [m]")
+    fig.tight_layout()
+    return fig
+
+
+def sweep_heatmap(df, g1: str, g2: str, value: str = "mean_speed_mud"):
+    """Heat map of `value` over two grid parameters."""
+    plt = _plt()
+    piv = df.groupby([g1, g2])[value].mean().unstack(g2)
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    im = ax.imshow(piv.values, origin="lower", aspect="auto", cmap="viridis",
+                   extent=[piv.columns.min(), piv.columns.max(), piv.index.min(), piv.index.max()])
+    fig.colorbar(im, ax=ax, label=value)
+    ax.set_xlabel(g2)
+    ax.set_ylabel(g1)
+    ax.set_title(f"{df.attrs.get('controller', '')}: {value}")
+    fig.tight_layout()
+    return fig
+
+
+POLICY_PARAMS = ("drive", "body_cv1", "body_cR1", "body_cR0", "limb_cv1", "limb_cR1", "phi_body_down", "phi_within_limb")
+
+
+def sweep_policy_params(df, g: str, names=POLICY_PARAMS):
+    """Mean CPG parameters a controller used in mud against grid parameter `g` (Table 1 dashed)."""
+    plt = _plt()
+    m = df.groupby(g)[[f"mud_{p}" for p in names]].mean()
+    fig, axes = plt.subplots(2, 4, figsize=(14, 6))
+    for ax, p in zip(axes.ravel(), names):
+        ax.plot(m.index, m[f"mud_{p}"], "o-")
+        ax.axhline(cpg.PAPER_GROUND[cpg.PARAM_NAMES.index(p)], color="k", ls="--", lw=0.8, label="Table 1 ground")
+        ax.axhline(cpg.PAPER_MUD[cpg.PARAM_NAMES.index(p)], color="saddlebrown", ls=":", lw=0.8, label="Table 1 mud")
+        ax.set_title(p)
+        ax.set_xlabel(g)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"{df.attrs.get('controller', '')}: mean CPG parameters used in mud")
+    fig.tight_layout()
+    return fig
+
+
+def save_sweep_figures(df, out) -> list[pathlib.Path]:
+    """All sweep figures of `df` as PNGs in `out`; returns the paths."""
+    plt = _plt()
+    out = pathlib.Path(out)
+    grid = df.attrs["grid"]
+    figs = {f"speed_vs_{g}.png": sweep_speed(df, g) for g in grid}
+    if len(grid) >= 2:
+        figs[f"heatmap_{grid[0]}_{grid[1]}.png"] = sweep_heatmap(df, grid[0], grid[1])
+    mud_cols = [f"mud_{p}" for p in cpg.PARAM_NAMES]
+    if df[mud_cols].notna().any().any() and float(df[mud_cols].std().max()) > 1e-6:  # the controller adapts
+        figs[f"policy_params_vs_{grid[0]}.png"] = sweep_policy_params(df, grid[0])
+    paths = []
+    for name, fig in figs.items():
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        paths.append(out / name)
+    return paths
