@@ -10,5 +10,6 @@ terrain:
   mud_end: 6.0
   mud_friction: 0.3
 task:
+  reset_phase_noise: 3.1416  # random CPG start phases: every episode differs
   target_distance: 4.0
   episode_length_s: 60.0

@@ -17,3 +17,5 @@ train:
   total_env_steps: 60000
   steps_per_chunk: 100
   eval_episodes: 64
+task:
+  reset_phase_noise: 3.1416  # random CPG start phases: every episode differs

@@ -2,6 +2,7 @@
 sim:
   ctrl_dt: 0.02
 task:
+  reset_phase_noise: 3.1416  # random CPG start phases: every episode differs
   episode_length_s: 0.2
 ddpg:
   batch_size: 32

@@ -106,6 +106,8 @@ class TaskConfig:
     course_half_width: float = _f(1.5, "episode ends if |x| of the girdle midpoint exceeds this [m]", 0.1, 100.0)
     behind_limit: float = _f(1.0, "episode ends if the robot goes this far behind the start line [m]", 0.0, 100.0)
     episode_length_s: float = _f(60.0, "time limit of an episode (truncation, not termination) [s]", 0.1, 1e5)
+    reset_phase_noise: float = _f(0.0, "each oscillator's initial phase is shifted by U(-this, this) at every reset, drawn from the env's key "
+                                  "(0: deterministic start; pi: uniform) [rad]", 0.0, 3.1416)
     max_speed: float = _f(50.0, "any |qvel| above this counts as an exploding state [rad/s or m/s]", 1.0, 1e6)
 
 

@@ -77,7 +77,8 @@ class SalamanderEnv(Env):
         return self.ctrl_dt
 
     def reset(self, rng: jax.Array, terrain_params: terrain.TerrainParams | None = None) -> State:
-        """Initial state at the start line (deterministic pose; `rng` is kept for the env).
+        """Initial state at the start line: the robot at rest, the CPG phases shifted at random by
+        up to `task.reset_phase_noise` (from `rng`; 0 gives the same start every time).
 
         Args:
           rng: PRNG key.
@@ -86,8 +87,14 @@ class SalamanderEnv(Env):
         tp = self.terrain_default if terrain_params is None else terrain_params
         data = self._init_data
         xy = self._girdle_xy(data)
+        k_next, k_phase = jax.random.split(rng)
+        cs = cpg.initial_state()
+        noise = self.cfg.task.reset_phase_noise
+        if noise > 0:  # amplitudes start at 0, so a shifted phase moves no joint at t = 0
+            shift = jax.random.uniform(k_phase, cs.phase.shape, jnp.float32, -noise, noise)
+            cs = cs._replace(phase=jnp.mod(cs.phase + shift, 2.0 * jnp.pi))
         info = {
-            "cpg": cpg.initial_state(),
+            "cpg": cs,
             "terrain": tp,
             "params": jnp.zeros(cpg.N_PARAMS, jnp.float32),
             "prev_xy": xy,
@@ -95,7 +102,7 @@ class SalamanderEnv(Env):
             "truncation": jnp.float32(0.0),
             "reached": jnp.float32(0.0),
             "bad_state": jnp.float32(0.0),
-            "rng": rng,
+            "rng": k_next,  # the next reset of this env draws from here
         }
         obs = self._obs(tp, xy, jnp.zeros(2, jnp.float32))
         zero = jnp.float32(0.0)

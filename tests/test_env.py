@@ -126,3 +126,20 @@ def test_sinkage_is_deeper_in_mud(small_env):
         heights.append(float((z - radius).min()))  # lowest point of the robot: < 0 is sinkage
     assert heights[0] > -0.003, heights  # firm ground: millimetres
     assert heights[1] < heights[0] - 0.015, heights  # mud: centimetres
+
+
+def test_reset_phase_noise_draws_a_new_start_from_the_env_key():
+    """Random CPG start phases: same key, same start; different keys and successive resets differ;
+    amplitudes stay 0 so the pose at t = 0 is the rest pose."""
+    cfg = sm.load_config("default", ["sim.ctrl_dt=0.02", "task.reset_phase_noise=3.1416"])
+    env = sm.make_env(cfg)
+    a, b = env.reset(jax.random.PRNGKey(1)), env.reset(jax.random.PRNGKey(1))
+    c = env.reset(jax.random.PRNGKey(2))
+    np.testing.assert_array_equal(a.info["cpg"].phase, b.info["cpg"].phase)
+    assert np.abs(np.asarray(a.info["cpg"].phase - c.info["cpg"].phase)).max() > 0.1
+    again = env.reset(a.info["rng"])  # what an auto-reset of this env draws next
+    assert np.abs(np.asarray(again.info["cpg"].phase - a.info["cpg"].phase)).max() > 0.1
+    np.testing.assert_array_equal(a.info["cpg"].amplitude, 0.0)
+    np.testing.assert_array_equal(a.pipeline_state.qpos, c.pipeline_state.qpos)
+    ph = np.asarray(a.info["cpg"].phase)
+    assert ((ph >= 0) & (ph < 2 * np.pi)).all()
