@@ -155,8 +155,9 @@ def sweep_speed(df, g: str):
     name = df.attrs.get("controller", "")
     means = df.groupby(g)[["mean_speed_ground", "mean_speed_mud", "progress"]].mean()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    a1.plot(means.index, means["mean_speed_mud"], "o-", color="saddlebrown", label="in mud")
-    a1.plot(means.index, means["mean_speed_ground"], "s-", color="green", label="on ground")
+    for col, style, color, label in (("mean_speed_mud", "o-", "saddlebrown", "in mud"), ("mean_speed_ground", "s-", "green", "on ground")):
+        if means[col].notna().any():
+            a1.plot(means.index, means[col], style, color=color, label=label)
     a1.axhline(0, color="k", lw=0.5)
     a1.set_xlabel(g)
     a1.set_ylabel("mean forward speed [m/s]")
