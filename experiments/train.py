@@ -83,6 +83,7 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
     from salamander_mjx.ddpg import train as T
 
     t_start = time.time()
+    phase = {"imports_s": t_start - _T_LAUNCH}  # start-up breakdown, reported on the ready line
     parallel.check_divisible(cfg.train.num_envs)
     (run / "plots").mkdir(parents=True, exist_ok=True)
     ckdir = run / "checkpoints"
@@ -92,23 +93,25 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
             raise ValueError(f"run directory {run} already has checkpoints: use --resume {run} or another --out")
         (run / "config.yaml").write_text(yaml.safe_dump(cfg_dict, sort_keys=False))
 
+    t0 = time.time()
     fns = T.make_train(cfg)
+    phase["env_build_s"] = time.time() - t0
     key = jax.random.PRNGKey(cfg.seed)
     k_pre, k_init = jax.random.split(key)
     chunk_fn = jax.jit(fns.chunk, donate_argnums=0)
     n_chunks = -(-cfg.train.total_env_steps // (cfg.train.num_envs * cfg.train.steps_per_chunk))
 
-    # Supervised pre-training (deterministic from the seed; repeated on resume, then replaced).
+    # Supervised pre-training (deterministic from the seed; skipped on resume: the checkpoint
+    # replaces the actor). Dispatched without waiting: it runs while the chunk is traced below.
+    t0 = time.time()
     pre_path = run / "pretrain_loss.json"
     if resume and pre_path.is_file():
         losses = np.array(json.loads(pre_path.read_text()))
         actor = None
     else:
-        actor, losses = T.pretrain(cfg, k_pre)
-        pre_path.write_text(json.dumps([float(x) for x in losses]))
-        print(f"pre-training: {len(losses)} epochs, MSE {losses[0]:.4f} -> {losses[-1]:.6f}" if len(losses) else
-              "pre-training: 0 epochs", flush=True)
+        actor, losses = T.pretrain_async(cfg, k_pre)
     ts = jax.jit(fns.init)(k_init, actor)
+    phase["pretrain_dispatch_s"] = time.time() - t0
     start_chunk = 0
     if resume:
         path = checkpoint.latest(ckdir)
@@ -121,11 +124,23 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
         ts = jax.tree.map(jnp.asarray, ts)
         _truncate_metrics(run / "metrics.jsonl", start_chunk)
         print(f"resumed {run} at chunk {start_chunk}/{n_chunks}", flush=True)
-    ts = T.place(ts)
     t_c = time.time()
-    chunk_fn = chunk_fn.lower(ts).compile()  # ahead of time: the compile cost is reported, not hidden
+    lowered = chunk_fn.lower(T.abstract(ts))  # tracing: runs while the pre-training executes
+    phase["trace_s"] = time.time() - t_c
+    t0 = time.time()
+    chunk_fn = lowered.compile()  # ahead of time: the compile cost is reported, not hidden
+    phase["compile_s"] = time.time() - t0
+    t0 = time.time()
+    if not resume or not pre_path.is_file():
+        losses = np.asarray(losses)  # waits for the pre-training
+        pre_path.write_text(json.dumps([float(x) for x in losses]))
+        print(f"pre-training: {len(losses)} epochs, MSE {losses[0]:.4f} -> {losses[-1]:.6f}" if len(losses) else
+              "pre-training: 0 epochs", flush=True)
+    ts = jax.block_until_ready(T.place(ts))
+    phase["pretrain_wait_s"] = time.time() - t0
     ready_s = time.time() - _T_LAUNCH
-    print(f"ready: train chunk compiled in {time.time() - t_c:.1f} s, {ready_s:.1f} s after launch", flush=True)
+    print(f"ready: train chunk compiled in {time.time() - t_c:.1f} s, {ready_s:.1f} s after launch "
+          f"({', '.join(f'{k} {v:.1f}' for k, v in phase.items())})", flush=True)
 
     writer = _tensorboard(run)
     metrics_f = open(run / "metrics.jsonl", "a")

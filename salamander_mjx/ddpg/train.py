@@ -9,6 +9,7 @@ The impure outer loop (progress, logs, checkpoints, signals) is experiments/trai
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -57,7 +58,10 @@ def noise_params(cfg: Config):
 def pretrain_dataset(cfg: Config, key: jax.Array):
     """Sect. 3.1: random states on firm ground (x in [-1, 1], y in [-0.5, 6] m, planar velocities
     in [-0.3, 0.3] m/s, ground one-hot) labelled with the Table 1 ground parameters (as actions)."""
-    n = cfg.train.pretrain_samples
+    return _pretrain_data(cfg.train.pretrain_samples, key)
+
+
+def _pretrain_data(n: int, key: jax.Array):
     kx, ky, kv = jax.random.split(key, 3)
     x = jax.random.uniform(kx, (n, 1), minval=-1.0, maxval=1.0)
     y = jax.random.uniform(ky, (n, 1), minval=-0.5, maxval=6.0)
@@ -70,33 +74,48 @@ def pretrain_dataset(cfg: Config, key: jax.Array):
 
 def pretrain(cfg: Config, key: jax.Array):
     """Supervised pre-training of the actor on PAPER_GROUND (MSE, Adam). Returns (actor, losses
-    [epochs] mean training MSE per epoch)."""
-    t = cfg.train
-    k_data, k_init, k_shuffle = jax.random.split(key, 3)
-    obs, label = pretrain_dataset(cfg, k_data)
-    actor = networks.actor_init(k_init)
+    [epochs] mean training MSE per epoch, numpy)."""
+    actor, losses = pretrain_async(cfg, key)
+    return actor, np.asarray(losses)
+
+
+def pretrain_async(cfg: Config, key: jax.Array):
+    """`pretrain` without waiting: returns (actor, losses) as device arrays still being computed,
+    so the caller can trace and compile the training chunk meanwhile (JAX dispatch is async).
+    Data, initialisation and all epochs are one jitted call (one cached executable)."""
+    return _pretrain_fn(cfg.train)(key)
+
+
+@functools.lru_cache(maxsize=4)
+def _pretrain_fn(t):
     n_batches = max(1, t.pretrain_samples // t.pretrain_batch)
 
     def loss_fn(p, o, y):
         return jnp.mean((networks.actor_apply(p, o) - y) ** 2)
 
-    def epoch(carry, k):
-        p, opt = carry
-        perm = jax.random.permutation(k, t.pretrain_samples)[: n_batches * t.pretrain_batch]
-        perm = perm.reshape(n_batches, t.pretrain_batch)
+    def run(key):
+        k_data, k_init, k_shuffle = jax.random.split(key, 3)
+        obs, label = _pretrain_data(t.pretrain_samples, k_data)
+        actor = networks.actor_init(k_init)
 
-        def batch(carry, idx):
-            p, opt = carry
-            loss, g = jax.value_and_grad(loss_fn)(p, obs[idx], label[idx])
-            p, opt = optim.adam_update(g, opt, p, t.pretrain_lr)
-            return (p, opt), loss
+        def epoch(carry, k):
+            perm = jax.random.permutation(k, t.pretrain_samples)[: n_batches * t.pretrain_batch]
+            perm = perm.reshape(n_batches, t.pretrain_batch)
 
-        (p, opt), losses = jax.lax.scan(batch, (p, opt), perm)
-        return (p, opt), jnp.mean(losses)
+            def batch(carry, idx):
+                p, opt = carry
+                loss, g = jax.value_and_grad(loss_fn)(p, obs[idx], label[idx])
+                p, opt = optim.adam_update(g, opt, p, t.pretrain_lr)
+                return (p, opt), loss
 
-    (actor, _), losses = jax.jit(lambda a, ks: jax.lax.scan(epoch, (a, optim.adam_init(a)), ks))(
-        actor, jax.random.split(k_shuffle, t.pretrain_epochs))
-    return actor, np.asarray(losses)
+            carry, losses = jax.lax.scan(batch, carry, perm)
+            return carry, jnp.mean(losses)
+
+        (actor, _), losses = jax.lax.scan(epoch, (actor, optim.adam_init(actor)),
+                                          jax.random.split(k_shuffle, t.pretrain_epochs))
+        return actor, losses
+
+    return jax.jit(run)
 
 
 class TrainFns(NamedTuple):
@@ -175,18 +194,31 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
     return TrainFns(init, chunk, env)
 
 
-def place(ts: TrainState) -> TrainState:
-    """Commit the state to the devices: env-batched parts sharded (one CPU device per core), the
-    rest replicated. Applied to every chunk's input so that its placement, and so the compiled
-    chunk, never changes between calls (an uncommitted input compiles a second executable)."""
+def shardings(ts: TrainState):
+    """Where each leaf of a TrainState lives: env-batched parts (env state, noise, running
+    episode stats) sharded over the devices (one CPU device per core), the rest replicated."""
     if jax.device_count() == 1:
-        return jax.device_put(ts, jax.devices()[0])
+        one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        return jax.tree.map(lambda _: one, ts)
     sh = parallel.env_sharding()
     rep = NamedSharding(sh.mesh, PartitionSpec())
     parallel.check_divisible(ts.noise.shape[0])
-    ts = jax.device_put(ts, rep)
-    env_state, nz, ret, qm = jax.device_put((ts.env_state, ts.noise, ts.ep_return, ts.ep_qmax), sh)
-    return ts._replace(env_state=env_state, noise=nz, ep_return=ret, ep_qmax=qm)
+    out = jax.tree.map(lambda _: rep, ts)
+    batched = jax.tree.map(lambda _: sh, (ts.env_state, ts.noise, ts.ep_return, ts.ep_qmax))
+    return out._replace(env_state=batched[0], noise=batched[1], ep_return=batched[2], ep_qmax=batched[3])
+
+
+def place(ts: TrainState) -> TrainState:
+    """Commit the state to the devices (`shardings`). Applied to every chunk's input so that its
+    placement, and so the compiled chunk, never changes between calls (an uncommitted input
+    compiles a second executable)."""
+    return jax.device_put(ts, shardings(ts))
+
+
+def abstract(ts: TrainState):
+    """Shapes, dtypes and placements of `ts` without waiting for its values: lets the chunk be
+    traced and compiled while the state (e.g. the pre-training) is still being computed."""
+    return jax.tree.map(lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), ts, shardings(ts))
 
 
 def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
