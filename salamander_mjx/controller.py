@@ -2,7 +2,8 @@
 
 `as_controller` accepts, and validates before anything is compiled:
   - a physical CPG parameter vector [26] (Table 1 order, within `cpg.PARAM_LOW/HIGH`);
-  - the names "paper_ground" / "paper_mud" (the Table 1 columns);
+  - the names "paper_ground" / "paper_mud" (the Table 1 columns) and "paper_switch" (ground
+    column on ground, mud column in mud: `by_terrain`);
   - a training run directory (its latest checkpoint), a checkpoint `.npz`, or an actor
     parameter pytree (list of {"w", "b"} layers as in `ddpg.networks`);
   - a `Controller` (returned unchanged).
@@ -38,7 +39,16 @@ def act(ctrl: Controller, obs: jax.Array) -> jax.Array:
     """Action [.., 26] in [-1, 1] for observations [.., 7] (jittable; `ctrl.kind` is static)."""
     if ctrl.kind == "fixed":
         return jnp.broadcast_to(ctrl.params, obs.shape[:-1] + (cpg.N_PARAMS,))
+    if ctrl.kind == "by_terrain":  # params [2, 26]: ground row, mud row; obs[..., 1] is the mud flag
+        return jnp.where(obs[..., 1:2] > 0.5, ctrl.params[1], ctrl.params[0])
     return networks.actor_apply(ctrl.params, obs)
+
+
+def by_terrain(ground_params, mud_params, name: str = "by_terrain") -> Controller:
+    """A non-learned terrain switch: one fixed gait on ground, another in mud (physical [26]
+    each, validated like `fixed`), e.g. Table 1's two columns."""
+    g, m = fixed(ground_params).params, fixed(mud_params).params
+    return Controller("by_terrain", jnp.stack([g, m]), name)
 
 
 def fixed(params, name: str = "fixed") -> Controller:
@@ -92,6 +102,8 @@ def as_controller(c) -> Controller:
         return c
     if isinstance(c, str) and c.lower() in ("paper_ground", "paper_mud"):
         return fixed(cpg.PAPER_GROUND if c.lower() == "paper_ground" else cpg.PAPER_MUD, c.upper())
+    if isinstance(c, str) and c.lower() == "paper_switch":
+        return by_terrain(cpg.PAPER_GROUND, cpg.PAPER_MUD, "PAPER_GROUND->PAPER_MUD")
     if isinstance(c, (str, pathlib.Path)):
         return Controller("policy", load_actor(c), f"policy:{pathlib.Path(c).name}")
     if isinstance(c, list) and c and isinstance(c[0], dict):

@@ -1,0 +1,116 @@
+"""Is the course solvable by switching gait in mud? A random search over fixed mud gaits.
+
+    python -m experiments.mud_gait_search [--config NAME] [--candidates N] [--top K] [--repeats R]
+        [--spread S] [--out DIR] [key=value ...]
+
+Every candidate walks the Table 1 ground gait on firm ground and one fixed mud gait in the mud
+(`controller.by_terrain`): PAPER_GROUND plus uniform noise of +-S in normalized action units on
+every parameter. Stage 1 runs each candidate once from the start line (random CPG phases from
+the config); stage 2 re-runs the K best R times each with fresh phases and reports their success
+rates next to PAPER_GROUND alone and the Table 1 switch (PAPER_GROUND -> PAPER_MUD). An upper
+reference for what a policy that only switches gait on the terrain flag can reach; all runs are
+whole episodes (`ddpg.train.evaluate`), batched. Writes <out>/mud_gait_search.json and .png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from experiments._setup import cli_config, set_cpu_devices, setup_jax
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.mud_gait_search", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", default="default")
+    ap.add_argument("--candidates", type=int, default=256)
+    ap.add_argument("--top", type=int, default=8)
+    ap.add_argument("--repeats", type=int, default=16)
+    ap.add_argument("--spread", type=float, default=0.35, help="noise half-width, normalized action units")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="results/mud_gait_search")
+    ap.add_argument("overrides", nargs="*")
+    args = ap.parse_args(argv)
+    cfg = cli_config(args.config, args.overrides)
+    if cfg is None:
+        return 2
+    set_cpu_devices()
+    setup_jax()
+    import jax
+    import jax.numpy as jnp
+
+    import salamander_mjx as sm
+    from salamander_mjx import cpg, parallel
+    from salamander_mjx.ddpg import train as T
+
+    env = sm.make_env(cfg)
+    a_ground = np.asarray(cpg.to_action(cpg.PAPER_GROUND))
+    rng = np.random.default_rng(args.seed)
+    cand = np.clip(a_ground + rng.uniform(-args.spread, args.spread, (args.candidates, 26)), -1, 1).astype(np.float32)
+
+    def run(mud_actions, seed):
+        """One episode per row of mud_actions [n, 26] (PAPER_GROUND on ground)."""
+        n = mud_actions.shape[0]
+        pad = -(-n // jax.device_count()) * jax.device_count()
+        A = jnp.asarray(np.concatenate([mud_actions, np.repeat(mud_actions[-1:], pad - n, 0)]))
+        A = parallel.shard_envs(A)
+        g = jnp.asarray(a_ground)
+        policy = lambda o: jnp.where(o[:, 1:2] > 0.5, A, g)  # noqa: E731
+        c = cfg if seed == cfg.seed else sm.config.from_dict({**sm.config.to_dict(cfg), "seed": seed})
+        ev = T.evaluate(c, env, policy, pad)
+        return ev["reached"][:n], ev["progress"][:n], ev["time_to_target"][:n]
+
+    t0 = time.time()
+    reached, progress, _ = run(cand, cfg.seed)
+    score = progress + 10.0 * reached  # reached first, then progress
+    top = np.argsort(-score)[: args.top]
+    rows = np.concatenate([np.repeat(cand[top], args.repeats, 0),
+                           np.repeat(a_ground[None], args.repeats, 0),
+                           np.repeat(np.asarray(cpg.to_action(cpg.PAPER_MUD))[None], args.repeats, 0)])
+    r2, p2, t2 = run(rows, cfg.seed + 1)
+    wall = time.time() - t0
+    K, R = args.top, args.repeats
+    res = {"stage1_success_rate": float(reached.mean()), "stage1_candidates": args.candidates,
+           "top": [], "paper_ground_success": float(r2[K * R:K * R + R].mean()),
+           "paper_switch_success": float(r2[K * R + R:].mean()), "repeats": R, "wall_time_s": wall}
+    for k in range(K):
+        sl = slice(k * R, (k + 1) * R)
+        res["top"].append({"success_rate": float(r2[sl].mean()), "mean_progress_m": float(p2[sl].mean()),
+                           "median_time_to_target_s": float(np.nanmedian(t2[sl])) if r2[sl].any() else None,
+                           "mud_params": [float(x) for x in cpg.from_action(cand[top[k]])]})
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "mud_gait_search.json").write_text(json.dumps(res, indent=1))
+    print(f"stage 1: {args.candidates} mud gaits once each: {reached.mean():.2f} reach the target")
+    print(f"stage 2 ({R} fresh starts each): PAPER_GROUND {res['paper_ground_success']:.2f}, "
+          f"Table 1 switch {res['paper_switch_success']:.2f}")
+    for k, t in enumerate(res["top"]):
+        p = dict(zip(cpg.PARAM_NAMES, t["mud_params"]))
+        print(f"  top {k + 1}: success {t['success_rate']:.2f}, progress {t['mean_progress_m']:.2f} m; mud drive "
+              f"{p['drive']:.2f}, phi_within_limb {p['phi_within_limb']:.2f}, body_cR1 {p['body_cR1']:.3f}")
+    print(f"wall {wall:.0f} s; wrote {out}/mud_gait_search.json")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    labels = [f"top {k + 1}" for k in range(K)] + ["PAPER_GROUND", "Table 1 switch"]
+    vals = [t["success_rate"] for t in res["top"]] + [res["paper_ground_success"], res["paper_switch_success"]]
+    ax.bar(labels, vals, color=["tab:blue"] * K + ["k", "saddlebrown"])
+    ax.set_ylabel(f"success rate ({R} random starts)")
+    ax.set_ylim(0, 1)
+    ax.set_title("fixed mud gaits (PAPER_GROUND on ground): reach 4 m in time")
+    plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
+    fig.tight_layout()
+    fig.savefig(out / "mud_gait_search.png", dpi=110)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
