@@ -115,3 +115,13 @@ def test_cli_bad_grid_exits_2(tmp_path):
     assert p.returncode == 2
     lines = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and "mud_fiction" in lines[0], p.stderr
+
+
+def test_terrain_switch_uses_each_gait_on_its_terrain(small_cfg, grid_df):
+    same = sm.controller.by_terrain(cpg.PAPER_GROUND, cpg.PAPER_GROUND)
+    df = sm.sweep(small_cfg, same, DUR, mud_friction=[0.2, 0.9], mud_start=[-1.0, 5.0])
+    np.testing.assert_array_equal(df["progress"], grid_df["progress"])
+    sw = sm.sweep(small_cfg, "paper_switch", DUR, mud_friction=[0.2], mud_start=[-1.0, 5.0])
+    in_mud = sw["mud_start"] < 0
+    assert sw.loc[in_mud, "mud_drive"].tolist() == pytest.approx([cpg.PAPER_MUD[7]], rel=1e-5)
+    assert sw.loc[in_mud, "mud_phi_within_limb"].tolist() == pytest.approx([cpg.PAPER_MUD[25]], rel=1e-5)
