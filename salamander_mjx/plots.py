@@ -128,7 +128,7 @@ def joint_traces(tr: dict, t_max: float | None = None):
 def snapshots(tr: dict, cfg, n: int = 8):
     """Top view of the body (link centres joined, girdles marked) at `n` evenly spaced times."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5, 8))
+    fig, ax = plt.subplots(figsize=(7, 8))
     T = len(tr["time"])
     ts = np.linspace(0, T - 1, n).astype(int)
     cmap = plt.get_cmap("viridis")
@@ -143,7 +143,7 @@ def snapshots(tr: dict, cfg, n: int = 8):
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m] (toward the target)")
     ax.set_title(f"{tr['controller']}: snapshots (square = shoulder)")
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.tight_layout()
     return fig
 
