@@ -1,6 +1,6 @@
 """Terrain sweep from the command line: one batched MJX call over a grid of mud parameters.
 
-    python -m experiments.sweep [--config NAME] [--controller PATH|paper_ground|paper_mud]
+    python -m experiments.sweep [--config NAME] [--controller PATH|paper_ground|paper_mud|paper_switch]
         [--duration S] [--out DIR] [--chunk-size N] grid.mud_friction=0.05:1.5:64 [grid.NAME=...]
         [section.field=value ...]
 
@@ -28,7 +28,8 @@ def _args(argv):
     p = argparse.ArgumentParser(prog="python -m experiments.sweep", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", default="default", help="preset in configs/ or a YAML path")
     p.add_argument("--controller", default="paper_ground",
-                   help="paper_ground, paper_mud, a training run directory or a checkpoint .npz")
+                   help="paper_ground, paper_mud, paper_switch (Table 1 ground column on ground, mud column in mud), "
+                        "a training run directory or a checkpoint .npz")
     p.add_argument("--duration", type=float, default=20.0, help="rollout length [s]")
     p.add_argument("--out", default=None, help="output directory (default results/sweep-<time>)")
     p.add_argument("--chunk-size", type=int, default=256, help="most envs per compiled call")
