@@ -4,6 +4,7 @@
 
 Everything runs as one batched, jitted MJX call. Writes <out>/summary.csv, <out>/drive_scan.csv
 and PNG plots, prints a table and the simulation-core acceptance checks (measured, pass/fail).
+Runs from the deterministic start (task.reset_phase_noise=0) unless overridden.
 """
 
 from __future__ import annotations
@@ -50,7 +51,8 @@ def main(argv=None) -> int:
     setup_jax()
     import salamander_mjx as sm
 
-    cfg = cli_config(args.config, args.overrides)
+    # The acceptance figures are for the deterministic start (docs/model.md); a later override wins.
+    cfg = cli_config(args.config, ["task.reset_phase_noise=0", *args.overrides])
     if cfg is None:
         return 2
     out = pathlib.Path(args.out)
