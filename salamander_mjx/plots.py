@@ -175,9 +175,8 @@ def sweep_heatmap(df, g1: str, g2: str, value: str = "mean_speed_mud"):
     plt = _plt()
     piv = df.groupby([g1, g2])[value].mean().unstack(g2)
     fig, ax = plt.subplots(figsize=(6.5, 5))
-    im = ax.imshow(piv.values, origin="lower", aspect="auto", cmap="viridis",
-                   extent=[piv.columns.min(), piv.columns.max(), piv.index.min(), piv.index.max()])
-    fig.colorbar(im, ax=ax, label=value)
+    im = ax.pcolormesh(piv.columns.to_numpy(float), piv.index.to_numpy(float), piv.values, shading="nearest", cmap="viridis")
+    fig.colorbar(im, ax=ax, label=value)  # one cell per grid point, centred on its value
     ax.set_xlabel(g2)
     ax.set_ylabel(g1)
     ax.set_title(f"{df.attrs.get('controller', '')}: {value}")
