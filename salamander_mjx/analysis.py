@@ -62,7 +62,7 @@ def trace(cfg: Config, controller, duration_s: float, **terrain_values) -> dict:
     (physical, the CPG parameters in force; row 0 repeats row 1), terrain [T] (0 ground, 1 mud),
     reward [T] (row 0 is 0).
     """
-    from salamander_mjx.sweeps import _env
+    from salamander_mjx.rollout import _env
 
     ctrl = as_controller(controller)
     env = _env(cfg)

@@ -22,7 +22,7 @@ from salamander_mjx import cpg, parallel, terrain
 from salamander_mjx import config as C
 from salamander_mjx.config import Config
 from salamander_mjx.controller import Controller, act, as_controller
-from salamander_mjx.env import SalamanderEnv
+from salamander_mjx.rollout import _env  # one env (and MJX model) per config, shared with open_loop
 
 METRICS = ("progress", "mean_speed_ground", "mean_speed_mud", "reached", "time_to_target", "time_in_mud", "bad_state")
 """Columns of every sweep: progress [m] toward the target (+y) over the rollout; mean forward (+y)
@@ -73,11 +73,6 @@ def grid_points(cfg: Config, grid: dict) -> dict:
         raise ValueError(f"sweep: grid point {i} has mud_end={end[i]!r} <= mud_start={start[i]!r}; "
                          "allowed: mud_end > mud_start at every point")
     return pts
-
-
-@functools.lru_cache(maxsize=8)
-def _env(cfg: Config) -> SalamanderEnv:
-    return SalamanderEnv(cfg)
 
 
 @functools.lru_cache(maxsize=16)
