@@ -1,0 +1,21 @@
+"""experiments.mud_gait_search end to end on a tiny budget: JSON and PNG written, rates in [0, 1]."""
+
+import json
+import os
+import subprocess
+import sys
+
+from tests.test_train_cli import ROOT
+
+
+def test_tiny_search_writes_results(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "experiments.mud_gait_search", "--candidates", "4", "--top", "2",
+                        "--repeats", "2", "--out", str(tmp_path), "sim.ctrl_dt=0.02", "task.episode_length_s=0.2"],
+                       capture_output=True, text=True, timeout=600, cwd=ROOT, env={**os.environ, "SALAMANDER_CPU_DEVICES": "1"})
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = json.loads((tmp_path / "mud_gait_search.json").read_text())
+    assert len(res["top"]) == 2 and res["stage1_candidates"] == 4
+    for r in [res["paper_ground_success"], res["paper_switch_success"], *(t["success_rate"] for t in res["top"])]:
+        assert 0.0 <= r <= 1.0
+    assert len(res["top"][0]["mud_params"]) == 26
+    assert (tmp_path / "mud_gait_search.png").stat().st_size > 1000
