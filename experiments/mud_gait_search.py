@@ -2,6 +2,7 @@
 
     python -m experiments.mud_gait_search [--config NAME] [--candidates N] [--top K] [--repeats R]
         [--spread S] [--out DIR] [key=value ...]
+    python -m experiments.mud_gait_search --sensitivity DELTA [--repeats R] [--out DIR] [key=value ...]
 
 Every candidate walks the Table 1 ground gait on firm ground and one fixed mud gait in the mud
 (`controller.by_terrain`): PAPER_GROUND plus uniform noise of +-S in normalized action units on
@@ -10,6 +11,10 @@ the config); stage 2 re-runs the K best R times each with fresh phases and repor
 rates next to PAPER_GROUND alone and the Table 1 switch (PAPER_GROUND -> PAPER_MUD). An upper
 reference for what a policy that only switches gait on the terrain flag can reach; all runs are
 whole episodes (`ddpg.train.evaluate`), batched. Writes <out>/mud_gait_search.json and .png.
+
+--sensitivity DELTA instead moves one parameter at a time by -DELTA and +DELTA (normalized units)
+from PAPER_GROUND in the mud and runs each of those 52 gaits (and PAPER_GROUND) R times: which
+single directions help in this mud. Writes <out>/mud_sensitivity.json and .png.
 """
 
 from __future__ import annotations
@@ -32,6 +37,8 @@ def main(argv=None) -> int:
     ap.add_argument("--top", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=16)
     ap.add_argument("--spread", type=float, default=0.35, help="noise half-width, normalized action units")
+    ap.add_argument("--sensitivity", type=float, default=None, metavar="DELTA",
+                    help="one-parameter-at-a-time mode: move each parameter by -+DELTA (normalized)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="results/mud_gait_search")
     ap.add_argument("overrides", nargs="*")
@@ -65,6 +72,8 @@ def main(argv=None) -> int:
         ev = T.evaluate(c, env, policy, pad)
         return ev["reached"][:n], ev["progress"][:n], ev["time_to_target"][:n]
 
+    if args.sensitivity is not None:
+        return _sensitivity(args, cfg, run, a_ground)
     t0 = time.time()
     reached, progress, _ = run(cand, cfg.seed)
     score = progress + 10.0 * reached  # reached first, then progress
@@ -109,6 +118,57 @@ def main(argv=None) -> int:
     plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
     fig.tight_layout()
     fig.savefig(out / "mud_gait_search.png", dpi=110)
+    return 0
+
+
+def _sensitivity(args, cfg, run, a_ground) -> int:
+    from salamander_mjx import cpg
+
+    if not 0.0 < args.sensitivity <= 2.0:
+        print(f"--sensitivity={args.sensitivity}: allowed: a step in (0, 2] normalized action units", file=sys.stderr)
+        return 2
+    R, d = args.repeats, args.sensitivity
+    gaits = [a_ground]
+    for i in range(26):
+        for sign in (-1.0, 1.0):
+            a = a_ground.copy()
+            a[i] = np.clip(a[i] + sign * d, -1.0, 1.0)
+            gaits.append(a)
+    t0 = time.time()
+    reached, progress, _ = run(np.repeat(np.stack(gaits), R, 0).astype(np.float32), cfg.seed)
+    wall = time.time() - t0
+    rate = reached.reshape(-1, R).mean(1)
+    prog = progress.reshape(-1, R).mean(1)
+    res = {"delta": d, "repeats": R, "wall_time_s": wall,
+           "paper_ground": {"success_rate": float(rate[0]), "mean_progress_m": float(prog[0])},
+           "params": {n: {"minus": {"success_rate": float(rate[1 + 2 * i]), "mean_progress_m": float(prog[1 + 2 * i])},
+                          "plus": {"success_rate": float(rate[2 + 2 * i]), "mean_progress_m": float(prog[2 + 2 * i])}}
+                      for i, n in enumerate(cpg.PARAM_NAMES)}}
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "mud_sensitivity.json").write_text(json.dumps(res, indent=1))
+    print(f"PAPER_GROUND in mud: success {rate[0]:.2f}, progress {prog[0]:.2f} m ({R} random starts each)")
+    for i, n in enumerate(cpg.PARAM_NAMES):
+        print(f"  {n:18s} -{d}: {rate[1 + 2 * i]:.2f} ({prog[1 + 2 * i]:.2f} m)   +{d}: {rate[2 + 2 * i]:.2f} "
+              f"({prog[2 + 2 * i]:.2f} m)")
+    print(f"wall {wall:.0f} s; wrote {out}/mud_sensitivity.json")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    x = np.arange(26)
+    ax.bar(x - 0.2, rate[1::2], 0.4, label=f"-{d}", color="tab:blue")
+    ax.bar(x + 0.2, rate[2::2], 0.4, label=f"+{d}", color="tab:orange")
+    ax.axhline(rate[0], color="k", lw=1, label="PAPER_GROUND")
+    ax.set_xticks(x, cpg.PARAM_NAMES, rotation=60, ha="right", fontsize=8)
+    ax.set_ylabel(f"success rate ({R} random starts)")
+    ax.set_ylim(0, 1)
+    ax.set_title("one mud-gait parameter moved from PAPER_GROUND (normalized units); PAPER_GROUND on ground")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "mud_sensitivity.png", dpi=110)
     return 0
 
 

@@ -191,6 +191,7 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
         "eval_episodes": cfg.train.eval_episodes,
         "mean_progress_m": float(np.mean(ev["progress"])), "baseline_mean_progress_m": float(np.mean(base["progress"])),
         "mean_time_to_target_s": float(np.nanmean(ev["time_to_target"])) if ev["reached"].any() else None,
+        "outcome": ev["outcome"], "baseline_outcome": base["outcome"],
         "param_names": list(sm.cpg.PARAM_NAMES),
         "mean_params_ground": _listify(ev["mean_params_ground"]), "mean_params_mud": _listify(ev["mean_params_mud"]),
         "paper_ground": _listify(sm.cpg.PAPER_GROUND), "paper_mud": _listify(sm.cpg.PAPER_MUD),

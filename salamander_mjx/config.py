@@ -103,8 +103,13 @@ class TaskConfig:
     """Course, target and episode end conditions (Sect. 3.3, 4)."""
 
     target_distance: float = _f(4.0, "target on +y this far from the start line [m]", 0.1, 1000.0)
-    course_half_width: float = _f(1.5, "episode ends if |x| of the girdle midpoint exceeds this [m]", 0.1, 100.0)
+    course_half_width: float = _f(2.5, "episode ends if |x| of the girdle midpoint exceeds this [m] (the paper has no "
+                                  "side limit; 2.5 m keeps a 35 deg heading error on a 4 m course)", 0.1, 100.0)
     behind_limit: float = _f(1.0, "episode ends if the robot goes this far behind the start line [m]", 0.0, 100.0)
+    reward: str = _f("eq11", "per-step reward [m/s]. eq11: V cos(delta) - V |sin(delta)| of the girdle velocity over the "
+                     "control step (the paper's eq. 11); progress: (dy - d|x|) / dt, forward speed minus the rate of moving "
+                     "away from the centre line (its sum telescopes to y - |x|, so sway within a gait cycle cancels)",
+                     choices=("eq11", "progress"))
     episode_length_s: float = _f(60.0, "time limit of an episode (truncation, not termination) [s]", 0.1, 1e5)
     reset_phase_noise: float = _f(0.0, "each oscillator's initial phase is shifted by U(-this, this) at every reset, drawn from the env's key "
                                   "(0: deterministic start; pi: uniform) [rad]", 0.0, 3.1416)
@@ -123,6 +128,10 @@ class DDPGConfig:
     replay_capacity: int = _f(1_000_000, "replay buffer capacity [transitions]", 1, 1 << 30)
     updates_per_step: int = _f(4, "gradient updates per batched env step", 0, 1024)
     warmup_steps: int = _f(5, "batched env steps collected before the first update", 0, 1 << 30)
+    anchor_weight: float = _f(0.0, "weight of the actor's pull towards its pre-trained outputs, lambda * sum_i "
+                              "(mu_i - mu0_i)^2 (0: plain DDPG)", 0.0, 1e3)
+    critic_warmup_updates: int = _f(0, "gradient updates that train only the critic; the actor keeps its pre-trained "
+                                    "weights until then", 0, 1 << 30)
     noise_mu: float = _f(0.3, "OU noise mean on the drive (eq. 12) [drive units]", -10.0, 10.0)
     noise_beta: float = _f(0.5, "OU mean-reversion rate on the drive [1/s]", 0.0, 100.0)
     noise_sigma: float = _f(0.1, "OU volatility on the drive [drive units / sqrt(s)]", 0.0, 10.0)

@@ -3,8 +3,10 @@
 Observation [7]: one-hot terrain under the girdle midpoint (3: ground, mud, unused), then x, y
 [m] and vx, vy [m/s] of the girdle midpoint (velocity averaged over the control interval).
 Action [26]: the CPG parameters of Table 1 normalized to [-1, 1] (`cpg.from_action`).
-Reward, eq. (11): r = V cos(delta) - V |sin(delta)|, V the speed of the girdle midpoint and delta
-the angle between its direction of motion and the start-to-target direction (+y).
+Reward (`task.reward`, see `task_reward`): "eq11", the paper's r = V cos(delta) - V |sin(delta)|, V
+the speed of the girdle midpoint and delta the angle between its direction of motion and the
+start-to-target direction (+y); or "progress", forward speed minus the rate of moving away from
+the centre line (the default preset's choice, docs/learning.md says why).
 
 `step` never leaves a non-finite value in an observation or reward: an env whose physics or CPG
 state becomes non-finite or explodes (|qvel| > task.max_speed) is flagged (`info["bad_state"]`),
@@ -27,6 +29,24 @@ from salamander_mjx import cpg, robot, terrain
 from salamander_mjx.config import Config, load_config
 
 OBS_SIZE = 7
+
+
+def task_reward(kind: str, xy: jax.Array, prev_xy: jax.Array, dt: float) -> jax.Array:
+    """Reward of one control step [m/s] from the girdle midpoint before and after it [2] (m).
+
+    "eq11": V cos(delta) - V |sin(delta)| with V the speed and delta the angle between the step's
+      velocity and the target direction +y (the paper's eq. 11) = v_y - |v_x|.
+    "progress": (dy - d|x|) / dt: forward speed minus the rate of moving away from the centre
+      line x = 0. Over an episode it sums to (y - |x|) at the end minus at the start (divided by
+      dt), so the lateral sway of the girdles within a gait cycle cancels instead of costing
+      |v_x| at every step; a robot walking straight along the centre line gets the same as eq11.
+    """
+    if kind == "eq11":
+        vel = (xy - prev_xy) / dt
+        return vel[1] - jnp.abs(vel[0])
+    if kind == "progress":
+        return ((xy[1] - prev_xy[1]) - (jnp.abs(xy[0]) - jnp.abs(prev_xy[0]))) / dt
+    raise ValueError(f"task.reward={kind!r}: allowed: 'eq11', 'progress'")
 
 
 class SalamanderEnv(Env):
@@ -119,7 +139,7 @@ class SalamanderEnv(Env):
 
         xy = self._girdle_xy(data)
         vel = (xy - info["prev_xy"]) / self.ctrl_dt
-        reward = vel[1] - jnp.abs(vel[0])  # eq. (11) with the target direction +y
+        reward = task_reward(self.cfg.task.reward, xy, info["prev_xy"], self.ctrl_dt)
         steps = info["steps"] + 1
 
         bad = ~(_all_finite(data.qpos) & _all_finite(data.qvel) & _all_finite(cs.phase)

@@ -34,3 +34,14 @@ def shard_envs(tree, sharding: NamedSharding | None = None):
     if leaves:
         check_divisible(leaves[0].shape[0], sharding.mesh.size)
     return jax.device_put(tree, sharding)
+
+
+def shard_batch(tree):
+    """Inside jit: split a minibatch (leading axis) over the devices so that a gradient update runs
+    data-parallel (XLA all-reduces the gradients) instead of redundantly on every device. No-op on
+    one device or when the batch does not split evenly."""
+    n = jax.device_count()
+    leaves = jax.tree.leaves(tree)
+    if n == 1 or not leaves or leaves[0].shape[0] % n:
+        return tree
+    return jax.lax.with_sharding_constraint(tree, env_sharding())

@@ -130,6 +130,40 @@ def test_actor_update_follows_critic_gradient_only():
     assert np.all(np.sign(np.asarray(moved)) == np.sign(np.asarray(c)))
 
 
+@pytest.mark.parametrize("train_actor", [False, True])
+def test_critic_warmup_freezes_the_actor_side(train_actor):
+    """update(..., train_actor=False) trains the critic and its target only; the actor, its Adam
+    state and its target come back bitwise unchanged (True: all of them move)."""
+    key = jax.random.PRNGKey(10)
+    st = learner.init(key, 7, 26, hidden=(16,))
+    k = jax.random.split(key, 3)
+    b = replay.Transition(jax.random.normal(k[0], (32, 7)), jnp.tanh(jax.random.normal(k[1], (32, 26))),
+                          jax.random.normal(k[2], (32,)), jax.random.normal(k[0], (32, 7)) + 1.0, jnp.zeros(32))
+    new, _ = jax.jit(learner.update)(st, b, learner.Hyperparams(), jnp.asarray(train_actor))
+    same = lambda x, y: all(np.array_equal(a, c) for a, c in zip(jax.tree.leaves(x), jax.tree.leaves(y)))  # noqa: E731
+    assert not same(new.critic, st.critic) and not same(new.target_critic, st.target_critic)
+    for name in ("actor", "actor_opt", "target_actor"):
+        assert same(getattr(new, name), getattr(st, name)) == (not train_actor), name
+
+
+def test_anchor_term_pulls_the_actor_back_to_its_pre_trained_outputs():
+    """With a flat critic (no policy gradient) the anchored actor loss is lambda * mean sum
+    (mu - mu0)^2 and Adam steps shrink the distance to the anchor; lambda = 0 is plain DDPG."""
+    key = jax.random.PRNGKey(11)
+    st = learner.init(key, 7, 26, hidden=(16,))
+    obs = jax.random.normal(key, (64, 7))
+    flat = [{"w": jnp.zeros((33, 1)), "b": jnp.zeros(1)}]
+    moved = jax.tree.map(lambda x: x + 0.3, st.actor)
+    dist = lambda p: float(jnp.mean(jnp.sum((networks.actor_apply(p, obs) - networks.actor_apply(st.anchor, obs)) ** 2, -1)))  # noqa: E731
+    np.testing.assert_allclose(float(losses.actor_loss(moved, flat, obs, st.anchor, 2.0)), 2.0 * dist(moved), rtol=1e-5)
+    assert float(losses.actor_loss(moved, flat, obs, st.anchor, 0.0)) == 0.0
+    p, opt = moved, optim.adam_init(moved)
+    for _ in range(50):
+        g = jax.grad(losses.actor_loss)(p, flat, obs, st.anchor, 2.0)
+        p, opt = optim.adam_update(g, opt, p, 1e-2)
+    assert dist(p) < 0.2 * dist(moved)
+
+
 def test_ou_noise_mean_reverts_to_mu():
     x = jnp.zeros((2000, 1))
     key = jax.random.PRNGKey(9)

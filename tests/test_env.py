@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from brax import envs
 
 import salamander_mjx as sm
@@ -59,14 +60,37 @@ def test_step_traced_once_reset_and_step_avals_equal(small_env, batched_reset):
     assert avals(s0) == avals(s1)
 
 
-def test_reward_is_eq11_of_girdle_velocity(small_env, batched_step, batched_reset):
+def test_env_reward_is_its_configured_task_reward(small_env, batched_step, batched_reset):
     s = _reset(small_env, batched_reset)
     for _ in range(10):
+        prev = np.asarray(s.obs[:, 3:5])
         s = batched_step(s, _actions())
-    v = np.asarray(s.obs[:, 5:7])
-    speed, delta = np.linalg.norm(v, axis=1), np.arctan2(v[:, 0], v[:, 1])
-    np.testing.assert_allclose(np.asarray(s.reward), speed * np.cos(delta) - speed * np.abs(np.sin(delta)),
-                               rtol=1e-4, atol=1e-6)
+    want = sm.env.task_reward(small_env.cfg.task.reward, s.obs[:, 3:5].T, prev.T, small_env.dt)
+    np.testing.assert_allclose(np.asarray(s.reward), np.asarray(want), rtol=1e-5, atol=1e-6)
+
+
+def test_eq11_reward_by_hand():
+    """V cos(delta) - V |sin(delta)| for a step of 0.3 m forward and 0.4 m sideways in 0.5 s."""
+    r = float(sm.env.task_reward("eq11", jnp.array([0.4, 1.3]), jnp.array([0.0, 1.0]), 0.5))
+    speed, delta = 1.0, np.arctan2(0.4, 0.3)
+    np.testing.assert_allclose(r, speed * np.cos(delta) - speed * abs(np.sin(delta)), rtol=1e-6)
+
+
+def test_progress_reward_telescopes_and_ignores_sway():
+    """Summed over a path, (dy - d|x|)/dt * dt is (y - |x|) at the end minus at the start; a girdle
+    swaying +-0.1 m about the centre line while advancing costs nothing, under eq11 it does."""
+    t = np.linspace(0.0, 10.0, 101)
+    path = np.stack([0.1 * np.sin(2 * np.pi * 0.9 * t) + 0.02 * t, 0.05 * t], axis=1).astype(np.float32)
+    r = jax.vmap(lambda a, b: sm.env.task_reward("progress", a, b, 0.1))(path[1:], path[:-1])
+    end, start = path[-1], path[0]
+    np.testing.assert_allclose(float(jnp.sum(r)) * 0.1, (end[1] - abs(end[0])) - (start[1] - abs(start[0])), atol=1e-5)
+    r11 = jax.vmap(lambda a, b: sm.env.task_reward("eq11", a, b, 0.1))(path[1:], path[:-1])
+    assert float(jnp.mean(r)) > 0.0 > float(jnp.mean(r11))
+
+
+def test_unknown_reward_kind_is_refused():
+    with pytest.raises(sm.config.ConfigError, match="task.reward"):
+        sm.load_config("default", ["task.reward=speed"])
 
 
 def test_nan_in_one_env_resets_it_and_leaves_others_bitwise_unchanged(small_env, batched_step, batched_reset):

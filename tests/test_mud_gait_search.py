@@ -19,3 +19,13 @@ def test_tiny_search_writes_results(tmp_path):
         assert 0.0 <= r <= 1.0
     assert len(res["top"][0]["mud_params"]) == 26
     assert (tmp_path / "mud_gait_search.png").stat().st_size > 1000
+
+
+def test_sensitivity_mode_writes_52_directions(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "experiments.mud_gait_search", "--sensitivity", "0.3", "--repeats", "1",
+                        "--out", str(tmp_path), "sim.ctrl_dt=0.02", "task.episode_length_s=0.2"],
+                       capture_output=True, text=True, timeout=600, cwd=ROOT, env={**os.environ, "SALAMANDER_CPU_DEVICES": "1"})
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = json.loads((tmp_path / "mud_sensitivity.json").read_text())
+    assert len(res["params"]) == 26 and set(res["params"]["drive"]) == {"minus", "plus"}
+    assert (tmp_path / "mud_sensitivity.png").stat().st_size > 1000

@@ -18,6 +18,7 @@ class DDPGState(NamedTuple):
     target_critic: list
     actor_opt: optim.AdamState
     critic_opt: optim.AdamState
+    anchor: list  # frozen copy of the initial (pre-trained) actor, for `Hyperparams.anchor_weight`
 
 
 class Hyperparams(NamedTuple):
@@ -27,6 +28,7 @@ class Hyperparams(NamedTuple):
     critic_lr: float = 1e-3
     gamma: float = 0.99
     tau: float = 1e-3
+    anchor_weight: float = 0.0
 
 
 def init(key: jax.Array, obs_size: int, action_size: int, hidden=networks.HIDDEN, actor=None) -> DDPGState:
@@ -35,18 +37,27 @@ def init(key: jax.Array, obs_size: int, action_size: int, hidden=networks.HIDDEN
     actor = networks.actor_init(ka, obs_size, action_size, hidden) if actor is None else actor
     critic = networks.critic_init(kc, obs_size, action_size, hidden)
     copy = lambda t: jax.tree.map(jnp.array, t)  # noqa: E731
-    return DDPGState(actor, critic, copy(actor), copy(critic), optim.adam_init(actor), optim.adam_init(critic))
+    return DDPGState(actor, critic, copy(actor), copy(critic), optim.adam_init(actor), optim.adam_init(critic),
+                     copy(actor))
 
 
-def update(state: DDPGState, batch: Transition, hp: Hyperparams):
-    """Returns (new state, metrics {critic_loss, actor_loss, q_mean, q_max})."""
+def update(state: DDPGState, batch: Transition, hp: Hyperparams, train_actor=True):
+    """Returns (new state, metrics {critic_loss, actor_loss, q_mean, q_max}).
+
+    train_actor: bool (may be traced). When false only the critic and its target learn; the actor,
+    its Adam state and its target are returned unchanged (a critic warm-up, so that an untrained
+    critic's gradient does not pull the pre-trained actor away from its gait)."""
     y = jax.lax.stop_gradient(losses.td_target(batch, state.target_actor, state.target_critic, hp.gamma))
     c_loss, c_grad = jax.value_and_grad(losses.critic_loss)(state.critic, batch, y)
     critic, critic_opt = optim.adam_update(c_grad, state.critic_opt, state.critic, hp.critic_lr)
-    a_loss, a_grad = jax.value_and_grad(losses.actor_loss)(state.actor, critic, batch.obs)
+    a_loss, a_grad = jax.value_and_grad(losses.actor_loss)(state.actor, critic, batch.obs, state.anchor,
+                                                           hp.anchor_weight)
     actor, actor_opt = optim.adam_update(a_grad, state.actor_opt, state.actor, hp.actor_lr)
     target_actor = optim.soft_update(state.target_actor, actor, hp.tau)
+    keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(train_actor, n, o), new, old)  # noqa: E731
+    actor, actor_opt, target_actor = keep((actor, actor_opt, target_actor),
+                                          (state.actor, state.actor_opt, state.target_actor))
     target_critic = optim.soft_update(state.target_critic, critic, hp.tau)
     q = networks.critic_apply(critic, batch.obs, batch.action)
     metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": jnp.mean(q), "q_max": jnp.max(q)}
-    return DDPGState(actor, critic, target_actor, target_critic, actor_opt, critic_opt), metrics
+    return DDPGState(actor, critic, target_actor, target_critic, actor_opt, critic_opt, state.anchor), metrics

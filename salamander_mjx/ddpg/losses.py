@@ -22,6 +22,16 @@ def critic_loss(critic, batch: Transition, y) -> jnp.ndarray:
     return jnp.mean((y - q) ** 2)
 
 
-def actor_loss(actor, critic, obs) -> jnp.ndarray:
-    """-mean Q(s, mu(s)): its gradient is the deterministic policy gradient of eq. (5)."""
-    return -jnp.mean(networks.critic_apply(critic, obs, networks.actor_apply(actor, obs)))
+def actor_loss(actor, critic, obs, anchor=None, anchor_weight=0.0) -> jnp.ndarray:
+    """-mean Q(s, mu(s)): its gradient is the deterministic policy gradient of eq. (5).
+
+    With an `anchor` actor (the frozen pre-trained one) and anchor_weight lambda > 0, adds
+    lambda * mean_s sum_i (mu_i(s) - mu0_i(s))^2: a pull towards the pre-trained gait that the
+    critic's gradient must outweigh (as in TD3+BC), so action dimensions about which the critic
+    knows nothing do not drift under Adam's scale-free steps. lambda = 0 is plain DDPG."""
+    a = networks.actor_apply(actor, obs)
+    loss = -jnp.mean(networks.critic_apply(critic, obs, a))
+    if anchor is None:
+        return loss
+    a0 = networks.actor_apply(anchor, obs)
+    return loss + anchor_weight * jnp.mean(jnp.sum((a - a0) ** 2, axis=-1))

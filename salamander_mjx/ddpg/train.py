@@ -41,7 +41,7 @@ class TrainState(NamedTuple):
 
 def hyperparams(cfg: Config) -> learner.Hyperparams:
     d = cfg.ddpg
-    return learner.Hyperparams(d.actor_lr, d.critic_lr, d.gamma, d.tau)
+    return learner.Hyperparams(d.actor_lr, d.critic_lr, d.gamma, d.tau, d.anchor_weight)
 
 
 def noise_params(cfg: Config):
@@ -172,9 +172,13 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
         env_steps = ts.env_steps + 1
 
         def updates(ddpg):
-            def body(ddpg, k):
-                return learner.update(ddpg, replay.replay_sample(buf, k, d.batch_size), hp)
-            return jax.lax.scan(body, ddpg, jax.random.split(k_upd, d.updates_per_step))
+            def body(carry, k):
+                ddpg, n_done = carry
+                batch = parallel.shard_batch(replay.replay_sample(buf, k, d.batch_size))
+                ddpg, m = learner.update(ddpg, batch, hp, train_actor=n_done >= d.critic_warmup_updates)
+                return (ddpg, n_done + 1), m
+            (ddpg, _), m = jax.lax.scan(body, (ddpg, ts.updates), jax.random.split(k_upd, d.updates_per_step))
+            return ddpg, m
 
         def no_updates(ddpg):
             z = jnp.zeros(d.updates_per_step, jnp.float32)
@@ -224,7 +228,9 @@ def abstract(ts: TrainState):
 def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
     """Deterministic episodes from the start line; `policy(obs [n, 7]) -> action [n, 26]`.
 
-    Returns dict: success_rate, reached [n], progress [n], time_to_target [n] (nan if not
+    Returns dict: success_rate, reached [n], outcome (fractions of episodes that reached the target,
+    left the course sideways, fell behind the start, hit the time limit), progress [n] (y at the
+    episode's end minus y at the start) [m], time_to_target [n] (nan if not
     reached), mean_params_ground / mean_params_mud [26] (physical units, Table 1 order; nan if the
     policy never saw that terrain), trace (xy [T, n, 2], drive [T, n]) for plots.
     """
@@ -252,11 +258,19 @@ def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
         return np.where(cnt > 0, (o["params"] * w).sum(axis=(0, 1)) / np.maximum(cnt, 1), np.nan)
 
     xy = o["xy"]
-    last = np.where(reached, first - 1, n_steps - 1)
+    # Each episode's last step: where it reached the target, left the course, or ran out of time
+    # (envs keep stepping after `done` in this scan; those steps are masked out).
+    last = alive.sum(axis=0) - 1
+    end_xy = xy[last, np.arange(n_episodes)]
+    t = cfg.task
+    left = ~reached & (np.abs(end_xy[:, 0]) > t.course_half_width)
+    behind = ~reached & ~left & (end_xy[:, 1] < -t.behind_limit)
     return {
         "success_rate": float(reached.mean()),
         "reached": reached,
-        "progress": xy[last, np.arange(n_episodes), 1] - np.asarray(s0.obs[:, 4]),
+        "outcome": {"reached": float(reached.mean()), "left_side": float(left.mean()),
+                    "behind": float(behind.mean()), "time_limit": float((~reached & ~left & ~behind).mean())},
+        "progress": end_xy[:, 1] - np.asarray(s0.obs[:, 4]),
         "time_to_target": np.where(reached, first * env.dt, np.nan),
         "mean_params_ground": mean_params(~mud),
         "mean_params_mud": mean_params(mud),
