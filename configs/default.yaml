@@ -1,8 +1,10 @@
-# Default configuration: the paper's course (firm ground, mud from 2 m, target 4 m ahead).
+# Default configuration: the paper's course (firm ground, mud from 2 m, target 4 m ahead) and the
+# learner settings that measured best on it (docs/learning.md says what differs from the paper
+# and why; configs/paper.yaml keeps the paper's own learning settings).
 # Every field and its allowed values: salamander_mjx/config.py (or docs/*.md).
 sim:
   sim_dt: 0.005
-  ctrl_dt: 0.1
+  ctrl_dt: 1.0             # one control step ~ one gait cycle: the policy changes the gait once a second
   iterations: 2
   ls_iterations: 4
 terrain:
@@ -12,4 +14,21 @@ terrain:
 task:
   reset_phase_noise: 3.1416  # random CPG start phases: every episode differs
   target_distance: 4.0
+  course_half_width: 2.5
   episode_length_s: 60.0
+  reward: progress         # (dy - d|x|)/dt; the paper's eq. (11) is task.reward=eq11
+ddpg:
+  gamma: 0.9               # a 10 s horizon at 1 s steps
+  tau: 0.005
+  batch_size: 256
+  updates_per_step: 32
+  critic_warmup_updates: 320
+  anchor_weight: 0.25      # pull towards the pre-trained actor (0: plain DDPG)
+  noise_mu: 0.0
+  noise_beta: 0.05         # slow OU noise: each salamander tries a slowly changing gait
+  noise_sigma: 0.1         # on the drive, as in the paper
+  noise_sigma_other: 0.04  # on the other 25 normalized actions
+train:
+  num_envs: 1024
+  total_env_steps: 81920   # 80 batched steps of 1 s: ~80 s of simulated time per salamander
+  steps_per_chunk: 20

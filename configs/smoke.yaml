@@ -4,11 +4,14 @@ sim:
 task:
   reset_phase_noise: 3.1416  # random CPG start phases: every episode differs
   episode_length_s: 0.2
+  reward: progress
 ddpg:
   batch_size: 32
   replay_capacity: 2000
   updates_per_step: 1
   warmup_steps: 2
+  critic_warmup_updates: 2  # the actor starts learning mid-run: resume tests cover both phases
+  anchor_weight: 0.25
 train:
   num_envs: 4
   total_env_steps: 96

@@ -51,8 +51,9 @@ def main(argv=None) -> int:
     setup_jax()
     import salamander_mjx as sm
 
-    # The acceptance figures are for the deterministic start (docs/model.md); a later override wins.
-    cfg = cli_config(args.config, ["task.reset_phase_noise=0", *args.overrides])
+    # The acceptance figures are for the deterministic start and 0.1 s control steps (docs/model.md;
+    # the learner's 1 s steps would only coarsen the traces); a later override wins.
+    cfg = cli_config(args.config, ["task.reset_phase_noise=0", "sim.ctrl_dt=0.1", *args.overrides])
     if cfg is None:
         return 2
     out = pathlib.Path(args.out)

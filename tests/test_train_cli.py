@@ -65,6 +65,24 @@ def test_sigkill_then_resume_is_bitwise_identical(golden, tmp_path):
     assert rows == list(range(1, 7))  # no duplicated or missing log rows
 
 
+def test_two_devices_sigkill_then_resume_is_bitwise_identical(tmp_path):
+    """The same on 2 CPU devices: env batch sharded, minibatch split over the devices (data-parallel
+    updates), so training is deterministic and resumable in its normal multi-device setting."""
+    two = {"SALAMANDER_CPU_DEVICES": "2"}
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    p = _train("--config", "smoke", "--out", str(ref), env=two)
+    assert p.returncode == 0, p.stderr[-3000:]
+    p = _train("--config", "smoke", "--out", str(run), env={**two, "SALAMANDER_FAULT_AFTER_CHUNK": "3"})
+    assert p.returncode != 0
+    p = _train("--resume", str(run), env=two)
+    assert p.returncode == 0, p.stderr[-3000:]
+    a = _arrays(ref / "checkpoints" / "ckpt_00000006.npz")
+    b = _arrays(run / "checkpoints" / "ckpt_00000006.npz")
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
 def test_corrupt_checkpoint_is_refused(golden, tmp_path):
     import shutil
 
