@@ -21,8 +21,8 @@ ddpg:
   gamma: 0.9               # a 10 s horizon at 1 s steps
   tau: 0.005
   batch_size: 256
-  updates_per_step: 32
-  critic_warmup_updates: 320
+  updates_per_step: 128    # cheap next to 1 s of physics for 1024 envs: 98-116 env steps/s vs 111-127 at 32
+  critic_warmup_updates: 1280
   anchor_weight: 0.25      # pull towards the pre-trained actor (0: plain DDPG)
   noise_mu: 0.0
   noise_beta: 0.05         # slow OU noise: each salamander tries a slowly changing gait
