@@ -10,6 +10,7 @@ ddpg:
   replay_capacity: 2000
   updates_per_step: 1
   warmup_steps: 2
+  n_step: 3
   critic_warmup_updates: 2  # the actor starts learning mid-run: resume tests cover both phases
   anchor_weight: 0.25
 train:

@@ -45,7 +45,7 @@ def test_ddpg_point_mass_reaches_goal():
             x_noise = noise.ou_step(x_noise, kn, 0.0, 0.5, 0.6, DT)
             a = jnp.clip(networks.actor_apply(st.actor, s) + x_noise, -1.0, 1.0)
             s2, r = _step(s, a)
-            buf = replay.replay_add(buf, replay.Transition(s, a, r, s2, jnp.zeros(N_ENVS)))
+            buf = replay.replay_add(buf, replay.Transition(s, a, r, s2, jnp.zeros(N_ENVS), jnp.ones(N_ENVS)))
             st, _ = learner.update(st, replay.replay_sample(buf, ks, 256), hp)
             return (st, buf, s2, x_noise), None
 

@@ -66,7 +66,7 @@ def test_soft_update_closed_form(tau):
 def _batch(rng, n, start):
     r = np.arange(start, start + n, dtype=np.float32)
     return replay.Transition(np.tile(r[:, None], (1, 7)), np.tile(r[:, None], (1, 26)), r,
-                             np.tile(r[:, None], (1, 7)), np.zeros(n, np.float32))
+                             np.tile(r[:, None], (1, 7)), np.zeros(n, np.float32), np.ones(n, np.float32))
 
 
 def test_replay_ring_buffer_against_deque_model():
@@ -103,10 +103,13 @@ def test_td_target_by_hand():
     key = jax.random.PRNGKey(5)
     actor, critic = networks.actor_init(key, 7, 26, (8,)), networks.critic_init(key, 7, 26, (8,))
     obs = jnp.ones((2, 7))
-    b = replay.Transition(obs, jnp.zeros((2, 26)), jnp.array([1.0, 2.0]), obs, jnp.array([0.0, 1.0]))
+    b = replay.Transition(obs, jnp.zeros((2, 26)), jnp.array([1.0, 2.0]), obs, jnp.array([0.0, 1.0]), jnp.ones(2))
     q_next = networks.critic_apply(critic, obs, networks.actor_apply(actor, obs))
     y = losses.td_target(b, actor, critic, 0.99)
     np.testing.assert_allclose(np.asarray(y), [1.0 + 0.99 * float(q_next[0]), 2.0], rtol=1e-6)
+    # An n-step transition (horizon h) bootstraps with gamma^h.
+    y3 = losses.td_target(b._replace(horizon=jnp.array([3.0, 3.0])), actor, critic, 0.99)
+    np.testing.assert_allclose(np.asarray(y3), [1.0 + 0.99 ** 3 * float(q_next[0]), 2.0], rtol=1e-6)
 
 
 def test_actor_output_heads_and_range():
@@ -138,7 +141,8 @@ def test_critic_warmup_freezes_the_actor_side(train_actor):
     st = learner.init(key, 7, 26, hidden=(16,))
     k = jax.random.split(key, 3)
     b = replay.Transition(jax.random.normal(k[0], (32, 7)), jnp.tanh(jax.random.normal(k[1], (32, 26))),
-                          jax.random.normal(k[2], (32,)), jax.random.normal(k[0], (32, 7)) + 1.0, jnp.zeros(32))
+                          jax.random.normal(k[2], (32,)), jax.random.normal(k[0], (32, 7)) + 1.0, jnp.zeros(32),
+                          jnp.ones(32))
     new, _ = jax.jit(learner.update)(st, b, learner.Hyperparams(), jnp.asarray(train_actor))
     same = lambda x, y: all(np.array_equal(a, c) for a, c in zip(jax.tree.leaves(x), jax.tree.leaves(y)))  # noqa: E731
     assert not same(new.critic, st.critic) and not same(new.target_critic, st.target_critic)

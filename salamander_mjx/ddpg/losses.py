@@ -9,11 +9,13 @@ from salamander_mjx.ddpg.replay import Transition
 
 
 def td_target(batch: Transition, target_actor, target_critic, gamma) -> jnp.ndarray:
-    """y = r + gamma (1 - terminated) Q'(s', mu'(s')): time-limit truncation bootstraps (it is not
-    stored as termination), termination does not."""
+    """y = r + gamma^h (1 - terminated) Q'(s', mu'(s')), h = batch.horizon (1 for the one-step
+    target of eq. (9); the number of summed steps for n-step transitions): time-limit truncation
+    bootstraps (it is not stored as termination), termination does not."""
     a_next = networks.actor_apply(target_actor, batch.next_obs)
     q_next = networks.critic_apply(target_critic, batch.next_obs, a_next)
-    return batch.reward + gamma * (1.0 - batch.terminated) * q_next
+    discount = jnp.where(batch.horizon == 1.0, gamma, jnp.asarray(gamma, jnp.float32) ** batch.horizon)
+    return batch.reward + discount * (1.0 - batch.terminated) * q_next
 
 
 def critic_loss(critic, batch: Transition, y) -> jnp.ndarray:

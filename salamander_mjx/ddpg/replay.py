@@ -16,6 +16,7 @@ class Transition(NamedTuple):
     reward: jax.Array  # [..]
     next_obs: jax.Array  # [.., 7] the true next observation (before any auto-reset)
     terminated: jax.Array  # [..] 1 if the episode ended by termination (no bootstrap)
+    horizon: jax.Array  # [..] env steps the reward sums (1; up to n for n-step returns, nstep.py)
 
 
 class ReplayState(NamedTuple):
@@ -28,7 +29,7 @@ def replay_init(capacity: int, obs_size: int, action_size: int) -> ReplayState:
     if capacity < 1:
         raise ValueError(f"replay capacity={capacity}: must be >= 1")
     z = lambda *s: jnp.zeros((capacity, *s), jnp.float32)  # noqa: E731
-    return ReplayState(Transition(z(obs_size), z(action_size), z(), z(obs_size), z()),
+    return ReplayState(Transition(z(obs_size), z(action_size), z(), z(obs_size), z(), z()),
                        jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
 
 

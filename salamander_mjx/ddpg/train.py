@@ -18,7 +18,7 @@ import numpy as np
 
 from salamander_mjx import cpg, parallel
 from salamander_mjx.config import Config
-from salamander_mjx.ddpg import learner, networks, noise, optim, replay
+from salamander_mjx.ddpg import learner, networks, noise, nstep, optim, replay
 from salamander_mjx.env import SalamanderEnv
 from jax.sharding import NamedSharding, PartitionSpec
 
@@ -37,6 +37,7 @@ class TrainState(NamedTuple):
     updates: jax.Array  # int32 [] gradient updates done
     ep_return: jax.Array  # [num_envs] return of the running episode
     ep_qmax: jax.Array  # [num_envs] max Q(s, a) of the running episode
+    window: nstep.Window  # [num_envs, n_step, ...] the last n_step one-step transitions per env
 
 
 def hyperparams(cfg: Config) -> learner.Hyperparams:
@@ -140,7 +141,8 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
         env_state = v_reset(jax.random.split(k_env, n))
         z = jnp.zeros(n, jnp.float32)
         ts = TrainState(ddpg, buf, env_state, jnp.broadcast_to(mu, (n, 26)).astype(jnp.float32), k_run,
-                        jnp.int32(0), jnp.int32(0), z, jnp.full(n, -jnp.inf, jnp.float32))
+                        jnp.int32(0), jnp.int32(0), z, jnp.full(n, -jnp.inf, jnp.float32),
+                        nstep.window_init(d.n_step, n, env.observation_size, env.action_size))
         return ts
 
     def one_step(ts: TrainState, _):
@@ -155,8 +157,10 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
         truncated = nxt.info["truncation"] > 0
         done = nxt.done > 0
         terminated = (done & ~truncated).astype(jnp.float32)
-        tr = replay.Transition(obs, a, nxt.reward, nxt.obs, terminated)
-        buf = replay.replay_add(ts.replay, tr, valid=~bad)
+        tr = replay.Transition(obs, a, nxt.reward, nxt.obs, terminated, jnp.ones_like(terminated))
+        window = nstep.window_push(ts.window, tr, done, ~bad)
+        tr_n, ok = nstep.window_transition(window, hp.gamma)
+        buf = replay.replay_add(ts.replay, tr_n, valid=ok)
         q = networks.critic_apply(ts.ddpg.critic, obs, a)
         ep_return = ts.ep_return + nxt.reward
         ep_qmax = jnp.maximum(ts.ep_qmax, q)
@@ -189,7 +193,8 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
         stats.update({k: jnp.mean(v) for k, v in m.items()})
         stats["updated"] = ready
         ts = TrainState(ddpg, buf, env_state, x, key, env_steps,
-                        ts.updates + jnp.where(ready, d.updates_per_step, 0).astype(jnp.int32), ep_return, ep_qmax)
+                        ts.updates + jnp.where(ready, d.updates_per_step, 0).astype(jnp.int32), ep_return, ep_qmax,
+                        window)
         return ts, stats
 
     def chunk(ts: TrainState):
@@ -200,7 +205,8 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
 
 def shardings(ts: TrainState):
     """Where each leaf of a TrainState lives: env-batched parts (env state, noise, running
-    episode stats) sharded over the devices (one CPU device per core), the rest replicated."""
+    episode stats, n-step window) sharded over the devices (one CPU device per core), the rest
+    replicated."""
     if jax.device_count() == 1:
         one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
         return jax.tree.map(lambda _: one, ts)
@@ -208,8 +214,10 @@ def shardings(ts: TrainState):
     rep = NamedSharding(sh.mesh, PartitionSpec())
     parallel.check_divisible(ts.noise.shape[0])
     out = jax.tree.map(lambda _: rep, ts)
-    batched = jax.tree.map(lambda _: sh, (ts.env_state, ts.noise, ts.ep_return, ts.ep_qmax))
-    return out._replace(env_state=batched[0], noise=batched[1], ep_return=batched[2], ep_qmax=batched[3])
+    batched = jax.tree.map(lambda _: sh, (ts.env_state, ts.noise, ts.ep_return, ts.ep_qmax, ts.window))
+    window = batched[4]._replace(count=rep)
+    return out._replace(env_state=batched[0], noise=batched[1], ep_return=batched[2], ep_qmax=batched[3],
+                        window=window)
 
 
 def place(ts: TrainState) -> TrainState:
