@@ -130,6 +130,8 @@ class DDPGConfig:
     warmup_steps: int = _f(5, "batched env steps collected before the first update", 0, 1 << 30)
     anchor_weight: float = _f(0.0, "weight of the actor's pull towards its pre-trained outputs, lambda * sum_i "
                               "(mu_i - mu0_i)^2 (0: plain DDPG)", 0.0, 1e3)
+    critics: int = _f(1, "critics: 1 (DDPG) or 2 (a pair; TD targets use the smaller target Q, clipped "
+                      "double-Q as in TD3)", choices=(1, 2))
     n_step: int = _f(1, "steps summed into each replayed transition's return (1: the one-step target of eq. 9; "
                      "n > 1: n-step returns, bootstrapped with gamma^n)", 1, 1000)
     critic_warmup_updates: int = _f(0, "gradient updates that train only the critic; the actor keeps its pre-trained "

@@ -33,6 +33,8 @@ def test_unknown_section():
     ("sim.iterations=2.5", "sim.iterations=2.5"),
     ("terrain.mud_friction=abc", "terrain.mud_friction='abc'"),
     ("terrain.mud_friction=.nan", "terrain.mud_friction=nan"),
+    ("ddpg.critics=3", "ddpg.critics=3"),
+    ("ddpg.n_step=0", "ddpg.n_step=0"),
 ])
 def test_bad_value_names_field_value_and_allowed(override, field):
     with pytest.raises(ConfigError) as e:

@@ -176,3 +176,35 @@ def test_ou_noise_mean_reverts_to_mu():
         x = noise.ou_step(x, k, 0.3, 0.5, 0.1, 0.1)
     np.testing.assert_allclose(float(jnp.mean(x)), 0.3, atol=0.01)
     np.testing.assert_allclose(float(jnp.std(x)), 0.1 / np.sqrt(2 * 0.5), rtol=0.1)  # stationary std
+
+
+def test_critic_pair_td_target_takes_the_smaller_target_q():
+    """Clipped double-Q: with two target critics, y bootstraps from min(Q'_1, Q'_2); the critic
+    loss is the sum of both critics' losses; the actor follows the first critic."""
+    key = jax.random.PRNGKey(11)
+    actor = networks.actor_init(key, 7, 26, (8,))
+    pair = networks.critic_init(key, 7, 26, (8,), n_critics=2)
+    assert networks.num_critics(pair) == 2
+    obs = jax.random.normal(key, (5, 7))
+    b = replay.Transition(obs, jnp.zeros((5, 26)), jnp.arange(5.0), obs, jnp.zeros(5), jnp.ones(5))
+    a_next = networks.actor_apply(actor, obs)
+    q1, q2 = (networks.critic_apply(jax.tree.map(lambda x, i=i: x[i], pair), obs, a_next) for i in (0, 1))
+    assert not np.allclose(np.asarray(q1), np.asarray(q2))  # independent initialisations
+    y = losses.td_target(b, actor, pair, 0.9)
+    np.testing.assert_allclose(np.asarray(y), np.arange(5.0) + 0.9 * np.minimum(q1, q2), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(networks.critic_apply(pair, obs, a_next)), np.asarray(q1), rtol=1e-6)
+    yc = jnp.ones(5)
+    l1, l2 = (float(losses.critic_loss(jax.tree.map(lambda x, i=i: x[i], pair), b, yc)) for i in (0, 1))
+    np.testing.assert_allclose(float(losses.critic_loss(pair, b, yc)), l1 + l2, rtol=1e-6)
+
+
+def test_update_with_a_critic_pair_trains_both():
+    key = jax.random.PRNGKey(12)
+    st = learner.init(key, 7, 26, hidden=(16,), n_critics=2)
+    k = jax.random.split(key, 3)
+    b = replay.Transition(jax.random.normal(k[0], (32, 7)), jnp.tanh(jax.random.normal(k[1], (32, 26))),
+                          jax.random.normal(k[2], (32,)), jax.random.normal(k[0], (32, 7)), jnp.zeros(32), jnp.ones(32))
+    new, m = jax.jit(learner.update)(st, b, learner.Hyperparams())
+    for i in (0, 1):
+        assert not np.array_equal(np.asarray(new.critic[0]["w"][i]), np.asarray(st.critic[0]["w"][i]))
+    assert jax.tree.map(jnp.shape, new) == jax.tree.map(jnp.shape, st) and np.isfinite(float(m["critic_loss"]))

@@ -31,11 +31,13 @@ class Hyperparams(NamedTuple):
     anchor_weight: float = 0.0
 
 
-def init(key: jax.Array, obs_size: int, action_size: int, hidden=networks.HIDDEN, actor=None) -> DDPGState:
-    """Fresh networks (or the given actor, e.g. from supervised pre-training); targets are copies."""
+def init(key: jax.Array, obs_size: int, action_size: int, hidden=networks.HIDDEN, actor=None,
+         n_critics: int = 1) -> DDPGState:
+    """Fresh networks (or the given actor, e.g. from supervised pre-training); targets are copies.
+    n_critics 2: a critic pair for clipped double-Q targets (TD3); 1 is DDPG."""
     ka, kc = jax.random.split(key)
     actor = networks.actor_init(ka, obs_size, action_size, hidden) if actor is None else actor
-    critic = networks.critic_init(kc, obs_size, action_size, hidden)
+    critic = networks.critic_init(kc, obs_size, action_size, hidden, n_critics)
     copy = lambda t: jax.tree.map(jnp.array, t)  # noqa: E731
     return DDPGState(actor, critic, copy(actor), copy(critic), optim.adam_init(actor), optim.adam_init(critic),
                      copy(actor))

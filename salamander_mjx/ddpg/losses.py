@@ -11,17 +11,18 @@ from salamander_mjx.ddpg.replay import Transition
 def td_target(batch: Transition, target_actor, target_critic, gamma) -> jnp.ndarray:
     """y = r + gamma^h (1 - terminated) Q'(s', mu'(s')), h = batch.horizon (1 for the one-step
     target of eq. (9); the number of summed steps for n-step transitions): time-limit truncation
-    bootstraps (it is not stored as termination), termination does not."""
+    bootstraps (it is not stored as termination), termination does not. With a critic pair, Q' is
+    the smaller of the two target critics (clipped double-Q, TD3)."""
     a_next = networks.actor_apply(target_actor, batch.next_obs)
-    q_next = networks.critic_apply(target_critic, batch.next_obs, a_next)
+    q_next = jnp.min(networks.critic_values(target_critic, batch.next_obs, a_next), axis=0)
     discount = jnp.where(batch.horizon == 1.0, gamma, jnp.asarray(gamma, jnp.float32) ** batch.horizon)
     return batch.reward + discount * (1.0 - batch.terminated) * q_next
 
 
 def critic_loss(critic, batch: Transition, y) -> jnp.ndarray:
-    """L = mean (y - Q(s, a))^2, eq. (10); y is treated as a constant."""
-    q = networks.critic_apply(critic, batch.obs, batch.action)
-    return jnp.mean((y - q) ** 2)
+    """L = mean (y - Q(s, a))^2, eq. (10), summed over the critics of a pair; y is a constant."""
+    q = networks.critic_values(critic, batch.obs, batch.action)
+    return jnp.sum(jnp.mean((y - q) ** 2, axis=-1))
 
 
 def actor_loss(actor, critic, obs, anchor=None, anchor_weight=0.0) -> jnp.ndarray:

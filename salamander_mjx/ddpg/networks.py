@@ -4,7 +4,8 @@ Parameters are plain pytrees: a list of {"w": [in, out], "b": [out]} per layer.
 Actor: state [.., 7] -> action [.., 26] in [-1, 1]. The paper uses tanh output heads for the
 angle-scaling parameters (the eps_k) and sigmoid heads for the rest; a sigmoid head s in (0, 1)
 is mapped onto the env's normalized action by 2 s - 1, so both kinds land in (-1, 1).
-Critic: (state [.., 7], action [.., 26]) -> Q [..], linear output.
+Critic: (state [.., 7], action [.., 26]) -> Q [..], linear output. Optionally a pair of critics
+(clipped double-Q, as in TD3): their parameters stacked on a leading axis of 2.
 """
 
 from __future__ import annotations
@@ -50,10 +51,27 @@ def actor_apply(params: list, obs: jax.Array) -> jax.Array:
     return jnp.where(heads, jnp.tanh(z), 2.0 * jax.nn.sigmoid(z) - 1.0)
 
 
-def critic_init(key: jax.Array, obs_size: int = 7, action_size: int = 26, hidden=HIDDEN) -> list:
-    return mlp_init(key, (obs_size + action_size, *hidden, 1))
+def critic_init(key: jax.Array, obs_size: int = 7, action_size: int = 26, hidden=HIDDEN, n_critics: int = 1) -> list:
+    """One critic, or `n_critics` independently initialised ones stacked on a leading axis."""
+    sizes = (obs_size + action_size, *hidden, 1)
+    if n_critics == 1:
+        return mlp_init(key, sizes)
+    return jax.vmap(lambda k: mlp_init(k, sizes))(jax.random.split(key, n_critics))
+
+
+def num_critics(params: list) -> int:
+    """1 for a single critic, else the size of the stacking axis (static: read from shapes)."""
+    return 1 if params[0]["w"].ndim == 2 else params[0]["w"].shape[0]
+
+
+def critic_values(params: list, obs: jax.Array, action: jax.Array) -> jax.Array:
+    """Q of every critic: [n_critics, ..]."""
+    one = lambda p: mlp_apply(p, jnp.concatenate([obs, action], axis=-1))[..., 0]  # noqa: E731
+    if num_critics(params) == 1:
+        return one(params)[None]
+    return jax.vmap(one)(params)
 
 
 def critic_apply(params: list, obs: jax.Array, action: jax.Array) -> jax.Array:
-    """Q(s, a): [..] (linear output)."""
-    return mlp_apply(params, jnp.concatenate([obs, action], axis=-1))[..., 0]
+    """Q(s, a): [..] (linear output); for a critic pair, the first one (the one the actor follows)."""
+    return critic_values(params, obs, action)[0]

@@ -136,7 +136,7 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
 
     def init(key: jax.Array, actor=None) -> TrainState:
         k_net, k_env, k_run = jax.random.split(key, 3)
-        ddpg = learner.init(k_net, env.observation_size, env.action_size, actor=actor)
+        ddpg = learner.init(k_net, env.observation_size, env.action_size, actor=actor, n_critics=d.critics)
         buf = replay.replay_init(d.replay_capacity, env.observation_size, env.action_size)
         env_state = v_reset(jax.random.split(k_env, n))
         z = jnp.zeros(n, jnp.float32)
