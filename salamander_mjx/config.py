@@ -113,7 +113,10 @@ class TaskConfig:
     episode_length_s: float = _f(60.0, "time limit of an episode (truncation, not termination) [s]", 0.1, 1e5)
     reset_phase_noise: float = _f(0.0, "each oscillator's initial phase is shifted by U(-this, this) at every reset, drawn from the env's key "
                                   "(0: deterministic start; pi: uniform) [rad]", 0.0, 3.1416)
-    max_speed: float = _f(50.0, "any |qvel| above this counts as an exploding state [rad/s or m/s]", 1.0, 1e6)
+    max_speed: float = _f(50.0, "any |qvel| above this, in any substep, counts as an exploding state [rad/s or m/s]",
+                          1.0, 1e6)
+    max_girdle_speed: float = _f(3.0, "a girdle-midpoint displacement faster than this over one control step counts as "
+                                 "an exploding state (the robot walks at < 0.5 m/s) [m/s]", 0.01, 1e6)
 
 
 @dataclasses.dataclass(frozen=True)

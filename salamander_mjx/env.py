@@ -9,7 +9,8 @@ start-to-target direction (+y); or "progress", forward speed minus the rate of m
 the centre line (the default preset's choice, docs/learning.md says why).
 
 `step` never leaves a non-finite value in an observation or reward: an env whose physics or CPG
-state becomes non-finite or explodes (|qvel| > task.max_speed) is flagged (`info["bad_state"]`),
+state becomes non-finite or explodes (|qvel| > task.max_speed in any substep, or the girdle
+moving faster than task.max_girdle_speed) is flagged (`info["bad_state"]`),
 terminated and reset in place to the initial state; the other envs are untouched. Ordinary ends
 (target reached, left the course, time limit) set `done` and are reset by the caller (trainer or
 Brax wrapper), as in Brax; the time limit is reported as `info["truncation"]`, not termination.
@@ -131,12 +132,32 @@ class SalamanderEnv(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control interval: n_substeps of (CPG step, servo targets, mud, mjx.step)."""
-        info = state.info
-        tp = info["terrain"]
         params = cpg.from_action(action)
         u = cpg.unpack(params, self.cfg.cpg)
-        data, cs = self.integrate(u, tp, state.pipeline_state, info["cpg"], self.n_substeps)
+        data, cs, peak = self._integrate(u, state.info["terrain"], state.pipeline_state, state.info["cpg"],
+                                         self.n_substeps)
+        return self._finish_step(state, params, data, cs, peak)
 
+    def step_batch(self, state: State, action: jax.Array) -> State:
+        """`jax.vmap(step)` for a batch (state leaves [num_envs, ...], action [num_envs, 26]), built
+        as a scan over substeps of the batched substep rather than a vmap of the scan: the same
+        computation, traced in one pass (vmap of a scan traces its body twice; this saves ~40 %
+        of the training chunk's trace time, docs/performance.md)."""
+        params = jax.vmap(cpg.from_action)(action)
+        u = jax.vmap(lambda p: cpg.unpack(p, self.cfg.cpg))(params)
+        tp = state.info["terrain"]
+        v_sub = jax.vmap(self._substep_peak)
+        carry = (state.pipeline_state, state.info["cpg"], jnp.zeros(action.shape[0], jnp.float32))
+        (data, cs, peak), _ = jax.lax.scan(lambda c, _: (v_sub(u, tp, *c), None), carry, None,
+                                           length=self.n_substeps)
+        return jax.vmap(self._finish_step)(state, params, data, cs, peak)
+
+    def _finish_step(self, state: State, params: jax.Array, data: mjx.Data, cs: cpg.CPGState,
+                     peak_speed: jax.Array) -> State:
+        """After the substeps of one env: reward, termination, bad-state reset, observation.
+        peak_speed: the largest |qvel| seen in any substep of this control step (inf if NaN)."""
+        info = state.info
+        tp = info["terrain"]
         xy = self._girdle_xy(data)
         vel = (xy - info["prev_xy"]) / self.ctrl_dt
         reward = task_reward(self.cfg.task.reward, xy, info["prev_xy"], self.ctrl_dt)
@@ -144,7 +165,10 @@ class SalamanderEnv(Env):
 
         bad = ~(_all_finite(data.qpos) & _all_finite(data.qvel) & _all_finite(cs.phase)
                 & _all_finite(cs.amplitude) & _all_finite(cs.amplitude_rate))
-        bad = bad | (jnp.max(jnp.abs(jnp.nan_to_num(data.qvel, nan=jnp.inf))) > self.cfg.task.max_speed)
+        # An explosion can pass within one control step (measured: a girdle thrown 16 m in 1 s,
+        # back to moderate speeds by the step's end), so the guard uses the peak over substeps.
+        bad = bad | (peak_speed > self.cfg.task.max_speed)
+        bad = bad | ~(jnp.linalg.norm(vel) <= self.cfg.task.max_girdle_speed)
         t = self.cfg.task
         reached = xy[1] >= t.target_distance
         left = (jnp.abs(xy[0]) > t.course_half_width) | (xy[1] < -t.behind_limit)
@@ -185,10 +209,18 @@ class SalamanderEnv(Env):
 
     def integrate(self, u, tp, data, cs, n: int):
         """`n` substeps in one `lax.scan`; returns (data, cpg state)."""
-        def body(carry, _):
-            return self.substep(u, tp, *carry), None
-        (data, cs), _ = jax.lax.scan(body, (data, cs), None, length=n)
-        return data, cs
+        return self._integrate(u, tp, data, cs, n)[:2]
+
+    def _integrate(self, u, tp, data, cs, n: int):
+        """`integrate`, also returning the peak |qvel| over the substeps (inf if any was NaN)."""
+        (data, cs, peak), _ = jax.lax.scan(lambda c, _: (self._substep_peak(u, tp, *c), None),
+                                           (data, cs, jnp.float32(0.0)), None, length=n)
+        return data, cs, peak
+
+    def _substep_peak(self, u, tp, data, cs, peak):
+        data, cs = self.substep(u, tp, data, cs)
+        speed = jnp.max(jnp.abs(jnp.nan_to_num(data.qvel, nan=jnp.inf)))
+        return data, cs, jnp.maximum(peak, speed)
 
     def servo_targets(self, u: cpg.Unpacked, cs: cpg.CPGState, qpos: jax.Array) -> jax.Array:
         """Actuator targets [10]: body Theta_k (eq. 7), then limb q + wrap(g theta - q) (eq. 8)."""

@@ -42,6 +42,18 @@ def test_shapes_finite_and_four_mud_frictions_in_one_call(small_env, batched_ste
     assert np.all(np.asarray(s.info["bad_state"]) == 0)
 
 
+def test_step_batch_equals_vmap_of_step(small_env, batched_step, batched_reset):
+    """The trainer's `step_batch` (scan of the batched substep) computes what `vmap(step)` does."""
+    s = _reset(small_env, batched_reset, mud_start=np.array([-10.0, 10.0, -10.0, 10.0]))
+    a = _actions() + 0.1 * jax.random.normal(jax.random.PRNGKey(3), (N, 26))
+    sb = jax.jit(small_env.step_batch)
+    s_v, s_b = s, s
+    for _ in range(5):
+        s_v, s_b = batched_step(s_v, a), sb(s_b, a)
+    for x, y in zip(jax.tree.leaves(s_v), jax.tree.leaves(s_b)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-5)
+
+
 def test_step_traced_once_reset_and_step_avals_equal(small_env, batched_reset):
     traces = []
 
@@ -121,6 +133,16 @@ def test_exploding_state_is_treated_like_nan(small_env, batched_step, batched_re
     out = batched_step(s.replace(pipeline_state=s.pipeline_state.replace(qvel=qvel)), _actions())
     np.testing.assert_array_equal(np.asarray(out.info["bad_state"]), [0, 1, 0, 0])
     assert np.all(np.isfinite(np.asarray(out.obs)))
+
+
+def test_a_girdle_thrown_across_the_course_is_an_exploding_state(small_env, batched_step, batched_reset):
+    """A blow-up that is over by the end of the control step (measured in training: the girdle
+    thrown 16 m in 1 s) still counts: here a 1 m jump of env 2's previous position."""
+    s = _reset(small_env, batched_reset)
+    prev = s.info["prev_xy"].at[2, 1].add(-1.0)
+    out = batched_step(s.replace(info={**s.info, "prev_xy": prev}), _actions())
+    np.testing.assert_array_equal(np.asarray(out.info["bad_state"]), [0, 0, 1, 0])
+    assert float(out.reward[2]) == 0.0 and np.all(np.isfinite(np.asarray(out.obs)))
 
 
 def test_terrain_properties_change_smoothly_along_course(small_env):

@@ -132,7 +132,7 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
     hp = hyperparams(cfg)
     mu, beta, sigma = noise_params(cfg)
     v_reset = jax.vmap(env.reset)
-    v_step = jax.vmap(env.step)
+    v_step = env.step_batch
 
     def init(key: jax.Array, actor=None) -> TrainState:
         k_net, k_env, k_run = jax.random.split(key, 3)
@@ -249,7 +249,7 @@ def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
         s, alive = carry
         a = policy(s.obs)
         p = cpg.from_action(a)
-        nxt = jax.vmap(env.step)(s, a)
+        nxt = env.step_batch(s, a)
         out = {"alive": alive, "reached": (nxt.info["reached"] > 0) & alive, "params": p,
                "mud": s.obs[:, 1] > 0.5, "xy": nxt.obs[:, 3:5]}
         return (nxt, alive & ~(nxt.done > 0)), out
