@@ -19,15 +19,16 @@ task:
   reward: progress         # (dy - d|x|)/dt; the paper's eq. (11) is task.reward=eq11
 ddpg:
   gamma: 0.9               # a 10 s horizon at 1 s steps
+  critics: 2               # clipped double-Q (TD3's critic pair): 0.30 vs 0.23 success with the slow noise below
   tau: 0.005
   batch_size: 256
   updates_per_step: 128    # cheap next to 1 s of physics for 1024 envs: 98-116 env steps/s vs 111-127 at 32
   critic_warmup_updates: 1280
   anchor_weight: 0.25      # pull towards the pre-trained actor (0: plain DDPG)
   noise_mu: 0.0
-  noise_beta: 0.05         # slow OU noise: each salamander tries a slowly changing gait
+  noise_beta: 0.02         # slow OU noise (50 s correlation): a gait is held long enough for its 1 s reward to show it
   noise_sigma: 0.1         # on the drive, as in the paper
-  noise_sigma_other: 0.04  # on the other 25 normalized actions
+  noise_sigma_other: 0.02  # on the other 25 normalized actions (stationary sd 0.14)
 train:
   num_envs: 1024
   total_env_steps: 81920   # 80 batched steps of 1 s: ~80 s of simulated time per salamander
