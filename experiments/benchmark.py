@@ -193,7 +193,7 @@ def _train_startup(cache_dir: str, config: str, overrides, n_chunk_lines: int = 
         for line in p.stdout:
             if time.time() - t0 > timeout:
                 break
-            m = re.match(r"ready: train chunk compiled in ([\d.]+) s, ([\d.]+) s after launch", line)
+            m = re.match(r"ready: train chunk traced and compiled in ([\d.]+) s, ([\d.]+) s after launch", line)
             if m:
                 res.update(train_chunk_compile_s=float(m.group(1)), ready_s=float(m.group(2)))
             m = re.match(r"chunk \d+/\d+ env_steps (\d+) updates (\d+) .*\[([\d.]+) env steps/s\]", line)

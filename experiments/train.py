@@ -101,32 +101,36 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
     chunk_fn = jax.jit(fns.chunk, donate_argnums=0)
     n_chunks = -(-cfg.train.total_env_steps // (cfg.train.num_envs * cfg.train.steps_per_chunk))
 
+    # Trace the chunk first, on an abstract state (shapes only): tracing is Python-bound and ran
+    # 2-3x slower while the pre-training's XLA threads held both cores (measured 7.9 s vs 2.9 s).
+    t_c = time.time()
+    abstract = T.abstract(jax.eval_shape(fns.init, k_init, jax.eval_shape(networks.actor_init, k_init)))
+    lowered = chunk_fn.lower(abstract)
+    phase["trace_s"] = time.time() - t_c
+
     # Supervised pre-training (deterministic from the seed; skipped on resume: the checkpoint
-    # replaces the actor). Dispatched without waiting: it runs while the chunk is traced below.
+    # replaces the whole state). Dispatched without waiting: it runs while the chunk compiles.
     t0 = time.time()
     pre_path = run / "pretrain_loss.json"
-    if resume and pre_path.is_file():
-        losses = np.array(json.loads(pre_path.read_text()))
-        actor = None
-    else:
-        actor, losses = T.pretrain_async(cfg, k_pre)
-    ts = jax.jit(fns.init)(k_init, actor)
-    phase["pretrain_dispatch_s"] = time.time() - t0
     start_chunk = 0
     if resume:
         path = checkpoint.latest(ckdir)
         if path is None:
             raise ValueError(f"--resume {run}: no checkpoint in {ckdir}")
-        ts, manifest = checkpoint.load(path, ts)
+        ts, manifest = checkpoint.load(path, abstract)
         if manifest["config"] != cfg_dict:
             raise ValueError(f"checkpoint {path}: its config differs from {run}/config.yaml")
         start_chunk = manifest["chunk"]
         ts = jax.tree.map(jnp.asarray, ts)
         _truncate_metrics(run / "metrics.jsonl", start_chunk)
         print(f"resumed {run} at chunk {start_chunk}/{n_chunks}", flush=True)
-    t_c = time.time()
-    lowered = chunk_fn.lower(T.abstract(ts))  # tracing: runs while the pre-training executes
-    phase["trace_s"] = time.time() - t_c
+    if resume and pre_path.is_file():
+        losses = np.array(json.loads(pre_path.read_text()))
+    else:
+        actor, losses = T.pretrain_async(cfg, k_pre)
+        if not resume:
+            ts = jax.jit(fns.init)(k_init, actor)
+    phase["pretrain_dispatch_s"] = time.time() - t0
     t0 = time.time()
     chunk_fn = lowered.compile()  # ahead of time: the compile cost is reported, not hidden
     phase["compile_s"] = time.time() - t0
@@ -139,7 +143,7 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
     ts = jax.block_until_ready(T.place(ts))
     phase["pretrain_wait_s"] = time.time() - t0
     ready_s = time.time() - _T_LAUNCH
-    print(f"ready: train chunk compiled in {time.time() - t_c:.1f} s, {ready_s:.1f} s after launch "
+    print(f"ready: train chunk traced and compiled in {phase['trace_s'] + phase['compile_s']:.1f} s, {ready_s:.1f} s after launch "
           f"({', '.join(f'{k} {v:.1f}' for k, v in phase.items())})", flush=True)
 
     writer = _tensorboard(run)
