@@ -240,7 +240,8 @@ def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
     left the course sideways, fell behind the start, hit the time limit), progress [n] (y at the
     episode's end minus y at the start) [m], time_to_target [n] (nan if not
     reached), mean_params_ground / mean_params_mud [26] (physical units, Table 1 order; nan if the
-    policy never saw that terrain), trace (xy [T, n, 2], drive [T, n]) for plots.
+    policy never saw that terrain), trace (xy [T, n, 2], drive [T, n], NaN after each episode's end)
+    for plots.
     """
     n_steps = int(round(cfg.task.episode_length_s / env.dt))
     s0 = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(cfg.seed), n_episodes))
@@ -282,5 +283,6 @@ def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
         "time_to_target": np.where(reached, first * env.dt, np.nan),
         "mean_params_ground": mean_params(~mud),
         "mean_params_mud": mean_params(mud),
-        "trace": {"xy": xy, "drive": o["params"][:, :, DRIVE]},
+        # NaN after each episode's end, so plots stop where the episode did.
+        "trace": {"xy": np.where(alive[..., None], xy, np.nan), "drive": np.where(alive, o["params"][:, :, DRIVE], np.nan)},
     }
