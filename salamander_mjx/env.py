@@ -141,8 +141,9 @@ class SalamanderEnv(Env):
     def step_batch(self, state: State, action: jax.Array) -> State:
         """`jax.vmap(step)` for a batch (state leaves [num_envs, ...], action [num_envs, 26]), built
         as a scan over substeps of the batched substep rather than a vmap of the scan: the same
-        computation, traced in one pass (vmap of a scan traces its body twice; this saves ~40 %
-        of the training chunk's trace time, docs/performance.md)."""
+        computation, traced in one pass (vmap of a scan traces its body and then batches its
+        jaxpr again; measured: the training chunk traces in 2.85 s instead of 3.65 s,
+        docs/performance.md)."""
         params = jax.vmap(cpg.from_action)(action)
         u = jax.vmap(lambda p: cpg.unpack(p, self.cfg.cpg))(params)
         tp = state.info["terrain"]
