@@ -118,8 +118,10 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
         if path is None:
             raise ValueError(f"--resume {run}: no checkpoint in {ckdir}")
         ts, manifest = checkpoint.load(path, abstract)
-        if manifest["config"] != cfg_dict:
-            raise ValueError(f"checkpoint {path}: its config differs from {run}/config.yaml")
+        # Both resolved (fields added since the checkpoint take their defaults, which keep the old behaviour).
+        saved = sm.config.to_dict(sm.config.from_dict(manifest["config"]))
+        if saved != cfg_dict:
+            raise ValueError(f"checkpoint {path}: its config differs from {run}/config.yaml: {_config_diff(saved, cfg_dict)}")
         start_chunk = manifest["chunk"]
         ts = jax.tree.map(jnp.asarray, ts)
         _truncate_metrics(run / "metrics.jsonl", start_chunk)
@@ -186,10 +188,13 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
             writer.close()
 
     # Evaluation: the trained deterministic policy and the fixed PAPER_GROUND gait.
-    actor = ts.ddpg.actor
-    ev = T.evaluate(cfg, fns.env, lambda o: networks.actor_apply(actor, o), cfg.train.eval_episodes)
+    # One batched rollout for both (paired starts), the actor's weights as arguments.
     fixed = jnp.asarray(sm.cpg.to_action(sm.cpg.PAPER_GROUND))
-    base = T.evaluate(cfg, fns.env, lambda o: jnp.broadcast_to(fixed, (o.shape[0], 26)), cfg.train.eval_episodes)
+    t_eval = time.time()
+    ev, base = T.evaluate_many(cfg, fns.env, [(networks.actor_apply, ts.ddpg.actor),
+                                              (lambda a, o: jnp.broadcast_to(a, (o.shape[0], 26)), fixed)],
+                               cfg.train.eval_episodes)
+    eval_s = time.time() - t_eval
     result = {
         "success_rate": ev["success_rate"], "baseline_success_rate": base["success_rate"],
         "eval_episodes": cfg.train.eval_episodes,
@@ -201,13 +206,26 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
         "paper_ground": _listify(sm.cpg.PAPER_GROUND), "paper_mud": _listify(sm.cpg.PAPER_MUD),
         "env_steps": int(ts.env_steps) * cfg.train.num_envs, "updates": int(ts.updates),
         "wall_time_s": time.time() - t_start, "time_to_first_chunk_s": first_step_s,
-        "ready_s": ready_s,
+        "ready_s": ready_s, "eval_s": eval_s,
     }
     (run / "eval.json").write_text(json.dumps(result, indent=1))
     _plots(run, losses, episodes, ev, base, cfg)
     print(f"eval: success_rate {result['success_rate']:.2f} (baseline PAPER_GROUND {result['baseline_success_rate']:.2f}) "
           f"over {cfg.train.eval_episodes} episodes; wrote {run}/eval.json", flush=True)
     return 0
+
+
+def _config_diff(saved: dict, current: dict, prefix: str = "") -> str:
+    """The first field that differs: 'ddpg.tau: 0.005 in the checkpoint, 0.01 in config.yaml'."""
+    for k in sorted(set(saved) | set(current)):
+        a, b = saved.get(k, "<missing>"), current.get(k, "<missing>")
+        if isinstance(a, dict) and isinstance(b, dict):
+            d = _config_diff(a, b, f"{prefix}{k}.")
+            if d:
+                return d
+        elif a != b:
+            return f"{prefix}{k}: {a!r} in the checkpoint, {b!r} in config.yaml"
+    return ""
 
 
 def _listify(a):
@@ -250,7 +268,12 @@ def _summarize(stats, chunk, env_steps, updates, wall):
     done = stats["done"]
     n_ep = int(done.sum())
     upd = stats["updated"]
-    mean_if = lambda k: float(stats[k][upd].mean()) if upd.any() else float("nan")  # noqa: E731
+
+    def mean_if(k):  # over the steps that updated (and, for the actor loss, trained the actor)
+        v = stats[k][upd]
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if v.size else float("nan")
+
     return {
         "chunk": chunk, "env_steps": env_steps, "updates": updates, "episodes": n_ep,
         "reward_mean": float(stats["reward"].mean()),

@@ -139,6 +139,8 @@ class DDPGConfig:
                      "n > 1: n-step returns, bootstrapped with gamma^n)", 1, 1000)
     critic_warmup_updates: int = _f(0, "gradient updates that train only the critic; the actor keeps its pre-trained "
                                     "weights until then", 0, 1 << 30)
+    policy_delay: int = _f(1, "after the warm-up, the actor and its target learn on every policy_delay-th update only "
+                           "(1: every update, DDPG; 2: TD3's delayed policy updates); the critic learns on all", 1, 1 << 20)
     noise_mu: float = _f(0.3, "OU noise mean on the drive (eq. 12) [drive units]", -10.0, 10.0)
     noise_beta: float = _f(0.5, "OU mean-reversion rate on the drive [1/s]", 0.0, 100.0)
     noise_sigma: float = _f(0.1, "OU volatility on the drive [drive units / sqrt(s)]", 0.0, 10.0)
@@ -152,6 +154,8 @@ class TrainConfig:
     num_envs: int = _f(1024, "parallel salamanders", 1, 1 << 20)
     total_env_steps: int = _f(600_000, "env steps summed over all envs", 1, 1 << 40)
     steps_per_chunk: int = _f(20, "batched env steps per jitted training chunk", 1, 100_000)
+    reset_y_max: float = _f(0.0, "training episodes start at y ~ U(0, reset_y_max) on the centre line, at rest (0: "
+                            "all at the start line, as in the paper; evaluation always starts there) [m]", 0.0, 1e3)
     checkpoint_every: int = _f(10, "chunks between checkpoints", 1, 1 << 30)
     pretrain_samples: int = _f(2000, "supervised pre-training states (Sect. 3.1)", 1, 1 << 24)
     pretrain_epochs: int = _f(100, "supervised pre-training epochs", 0, 100_000)
@@ -261,6 +265,9 @@ def _cross_checks(cfg: Config) -> None:
     if cfg.train.num_envs > cfg.ddpg.replay_capacity:
         raise ConfigError(f"train.num_envs={cfg.train.num_envs!r}: must not exceed ddpg.replay_capacity="
                           f"{cfg.ddpg.replay_capacity!r} (one batched step is inserted at once)")
+    if cfg.train.reset_y_max >= cfg.task.target_distance:
+        raise ConfigError(f"train.reset_y_max={cfg.train.reset_y_max!r}: must be less than task.target_distance="
+                          f"{cfg.task.target_distance!r} (a start past the target ends at once)")
     for part in ("body", "limb"):
         lo, hi = getattr(c, f"{part}_d_low"), getattr(c, f"{part}_d_high")
         if hi <= lo:

@@ -97,16 +97,20 @@ class SalamanderEnv(Env):
         """Control interval [s]."""
         return self.ctrl_dt
 
-    def reset(self, rng: jax.Array, terrain_params: terrain.TerrainParams | None = None) -> State:
+    def reset(self, rng: jax.Array, terrain_params: terrain.TerrainParams | None = None,
+              start_y: jax.Array | None = None) -> State:
         """Initial state at the start line: the robot at rest, the CPG phases shifted at random by
         up to `task.reset_phase_noise` (from `rng`; 0 gives the same start every time).
 
         Args:
           rng: PRNG key.
           terrain_params: this env's terrain (default: from the config).
+          start_y: if given, the robot starts this far along the course instead [m] (scalar; the
+            whole robot translated along +y, at rest; the target stays at y = target_distance).
+            The trainer's `train.reset_y_max` uses it; evaluation always starts at the line.
         """
         tp = self.terrain_default if terrain_params is None else terrain_params
-        data = self._init_data
+        data = self._init_data if start_y is None else self._translated_y(self._init_data, start_y)
         xy = self._girdle_xy(data)
         k_next, k_phase = jax.random.split(rng)
         cs = cpg.initial_state()
@@ -129,6 +133,17 @@ class SalamanderEnv(Env):
         zero = jnp.float32(0.0)
         metrics = {"progress": zero, "speed": zero, "in_mud": zero}
         return State(data, obs, zero, zero, metrics, info)
+
+    def _translated_y(self, data: mjx.Data, dy: jax.Array) -> mjx.Data:
+        """The robot (every body but the world, every geom but the floor) moved by dy along +y."""
+        dy = jnp.asarray(dy, jnp.float32)
+        bodies = jnp.arange(self.mj_model.nbody) > 0
+        geoms = jnp.zeros(self.mj_model.ngeom, bool).at[self.idx.robot_geoms].set(True)
+        shift = lambda a, on: a.at[:, 1].add(jnp.where(on, dy, 0.0))  # noqa: E731
+        return data.replace(qpos=data.qpos.at[self.idx.root_qpos + 1].add(dy),
+                            xpos=shift(data.xpos, bodies), xipos=shift(data.xipos, bodies),
+                            geom_xpos=shift(data.geom_xpos, geoms),
+                            subtree_com=data.subtree_com.at[:, 1].add(dy))
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control interval: n_substeps of (CPG step, servo targets, mud, mjx.step)."""

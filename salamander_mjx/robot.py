@@ -132,6 +132,8 @@ class Indices:
         self.limb_dof = np.array([m.jnt_dofadr[name(J, n)] for n in C.LIMB_JOINT_NAMES])
         self.girdle_bodies = self.link_bodies[[C.SHOULDER_LINK, C.HIP_LINK]]
         self.root_body = int(self.link_bodies[0])
+        self.root_qpos = int(m.jnt_qposadr[name(J, "root")])  # the free joint: x y z, then a quaternion
+        self.robot_geoms = np.flatnonzero(m.geom_bodyid > 0)  # all but the world's (the floor)
         for arr in (self.belly_geoms, self.foot_geoms, self.link_bodies, self.limb_bodies):
             if (arr < 0).any():
                 raise RuntimeError("robot MJCF lacks an expected name (constants.py and robot.py disagree)")

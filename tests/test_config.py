@@ -35,6 +35,7 @@ def test_unknown_section():
     ("terrain.mud_friction=.nan", "terrain.mud_friction=nan"),
     ("ddpg.critics=3", "ddpg.critics=3"),
     ("ddpg.n_step=0", "ddpg.n_step=0"),
+    ("ddpg.policy_delay=0", "ddpg.policy_delay=0"),
 ])
 def test_bad_value_names_field_value_and_allowed(override, field):
     with pytest.raises(ConfigError) as e:
@@ -49,6 +50,8 @@ def test_cross_field_checks():
         sm.load_config("default", ["sim.ctrl_dt=0.013"])
     with pytest.raises(ConfigError, match="terrain.mud_end=1.0: must be greater"):
         sm.load_config("default", ["terrain.mud_end=1.0"])
+    with pytest.raises(ConfigError, match="train.reset_y_max=4.0: must be less than task.target_distance=4.0"):
+        sm.load_config("default", ["train.reset_y_max=4"])
 
 
 def test_unknown_preset_lists_presets():

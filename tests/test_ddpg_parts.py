@@ -133,21 +133,56 @@ def test_actor_update_follows_critic_gradient_only():
     assert np.all(np.sign(np.asarray(moved)) == np.sign(np.asarray(c)))
 
 
+def _random_batch(key, n=32):
+    k = jax.random.split(key, 3)
+    return replay.Transition(jax.random.normal(k[0], (n, 7)), jnp.tanh(jax.random.normal(k[1], (n, 26))),
+                             jax.random.normal(k[2], (n,)), jax.random.normal(k[0], (n, 7)) + 1.0, jnp.zeros(n),
+                             jnp.ones(n))
+
+
+@pytest.mark.parametrize("traced", [True, False])
 @pytest.mark.parametrize("train_actor", [False, True])
-def test_critic_warmup_freezes_the_actor_side(train_actor):
+def test_critic_warmup_freezes_the_actor_side(train_actor, traced):
     """update(..., train_actor=False) trains the critic and its target only; the actor, its Adam
-    state and its target come back bitwise unchanged (True: all of them move)."""
+    state and its target come back bitwise unchanged (True: all of them move); the same whether
+    the flag is traced (lax.cond) or a Python bool, and both give the same critic."""
     key = jax.random.PRNGKey(10)
     st = learner.init(key, 7, 26, hidden=(16,))
-    k = jax.random.split(key, 3)
-    b = replay.Transition(jax.random.normal(k[0], (32, 7)), jnp.tanh(jax.random.normal(k[1], (32, 26))),
-                          jax.random.normal(k[2], (32,)), jax.random.normal(k[0], (32, 7)) + 1.0, jnp.zeros(32),
-                          jnp.ones(32))
-    new, _ = jax.jit(learner.update)(st, b, learner.Hyperparams(), jnp.asarray(train_actor))
+    b = _random_batch(key)
+    if traced:
+        new, m = jax.jit(learner.update)(st, b, learner.Hyperparams(), jnp.asarray(train_actor))
+    else:
+        new, m = jax.jit(learner.update, static_argnums=3)(st, b, learner.Hyperparams(), train_actor)
     same = lambda x, y: all(np.array_equal(a, c) for a, c in zip(jax.tree.leaves(x), jax.tree.leaves(y)))  # noqa: E731
     assert not same(new.critic, st.critic) and not same(new.target_critic, st.target_critic)
     for name in ("actor", "actor_opt", "target_actor"):
         assert same(getattr(new, name), getattr(st, name)) == (not train_actor), name
+    assert float(m["actor_trained"]) == float(train_actor)
+    assert (float(m["actor_loss"]) == 0.0) == (not train_actor)
+    ref, _ = jax.jit(learner.update)(st, b, learner.Hyperparams(), jnp.asarray(not train_actor))
+    np.testing.assert_allclose(np.asarray(new.critic[0]["w"]), np.asarray(ref.critic[0]["w"]), rtol=1e-6, atol=1e-7)
+
+
+def test_update_metrics_are_the_critic_on_the_batch_before_the_update():
+    """q_mean / q_max: the first critic's Q(s, a) on the batch, before its Adam step."""
+    key = jax.random.PRNGKey(12)
+    st = learner.init(key, 7, 26, hidden=(16,), n_critics=2)
+    b = _random_batch(jax.random.PRNGKey(13), 64)
+    _, m = learner.update(st, b, learner.Hyperparams(), True)
+    q = np.asarray(networks.critic_apply(st.critic, b.obs, b.action))
+    np.testing.assert_allclose(float(m["q_mean"]), q.mean(), rtol=1e-5)
+    np.testing.assert_allclose(float(m["q_max"]), q.max(), rtol=1e-5)
+
+
+def test_actor_trains_after_the_warmup_on_every_delayed_update():
+    """actor_trains: never in the warm-up, then every update (delay 1) or every second one (2, TD3),
+    counted from the end of the warm-up; the same traced and untraced."""
+    idx = np.arange(12)
+    np.testing.assert_array_equal(learner.actor_trains(idx, 4, 1), idx >= 4)
+    np.testing.assert_array_equal(learner.actor_trains(idx, 4, 2),
+                                  [False] * 4 + [True, False] * 4)
+    np.testing.assert_array_equal(np.asarray(jax.jit(lambda i: learner.actor_trains(i, 3, 3))(jnp.asarray(idx))),
+                                  [False] * 3 + [True, False, False] * 3)
 
 
 def test_anchor_term_pulls_the_actor_back_to_its_pre_trained_outputs():

@@ -189,3 +189,28 @@ def test_reset_phase_noise_draws_a_new_start_from_the_env_key():
     np.testing.assert_array_equal(a.pipeline_state.qpos, c.pipeline_state.qpos)
     ph = np.asarray(a.info["cpg"].phase)
     assert ((ph >= 0) & (ph < 2 * np.pi)).all()
+
+
+def test_start_y_translates_the_robot_and_its_motion(small_env, batched_step):
+    """reset(start_y=d): the robot at rest d further along +y; on uniform ground the motion from
+    there is the start-line motion shifted by d (physics is translation invariant); a start past
+    mud_start observes mud."""
+    keys = jax.random.split(jax.random.PRNGKey(5), N)
+    tp = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain).batched(N, mud_start=np.full(N, 50.0),
+                                                                                mud_end=np.full(N, 60.0))
+    d = jnp.array([0.0, 0.7, 1.5, 3.0], jnp.float32)
+    base = jax.vmap(small_env.reset)(keys, tp)
+    moved = jax.vmap(small_env.reset)(keys, tp, d)
+    np.testing.assert_allclose(np.asarray(moved.obs[:, 4] - base.obs[:, 4]), np.asarray(d), atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(moved.obs[:, 3]), np.asarray(base.obs[:, 3]))
+    np.testing.assert_allclose(np.asarray(moved.pipeline_state.geom_xpos[:, 1:, 1] - base.pipeline_state.geom_xpos[:, 1:, 1]),
+                               np.broadcast_to(np.asarray(d)[:, None], (N, small_env.mj_model.ngeom - 1)), atol=1e-6)
+    a = _actions()
+    for _ in range(10):
+        base, moved = batched_step(base, a), batched_step(moved, a)
+    np.testing.assert_allclose(np.asarray(moved.obs[:, 3:5] - base.obs[:, 3:5]),
+                               np.stack([np.zeros(N), np.asarray(d)], 1), atol=2e-4)
+    np.testing.assert_allclose(np.asarray(moved.reward), np.asarray(base.reward), atol=2e-2)
+    in_mud = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain).batched(N, mud_start=np.full(N, 1.0))
+    s = jax.vmap(small_env.reset)(keys, in_mud, d)
+    np.testing.assert_array_equal(np.asarray(s.obs[:, 1]), [0.0, 0.0, 1.0, 1.0])

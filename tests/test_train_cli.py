@@ -95,6 +95,24 @@ def test_corrupt_checkpoint_is_refused(golden, tmp_path):
     assert "corrupt" in p.stderr and "ckpt_00000006" in p.stderr
 
 
+def test_checkpoint_of_another_config_is_refused_naming_the_field(golden, tmp_path):
+    """A run whose config.yaml was edited after its checkpoints: --resume refuses, naming the field
+    and both values; fields the checkpoint predates (absent from its config) take their defaults."""
+    import shutil
+
+    import yaml
+
+    run = tmp_path / "run"
+    shutil.copytree(golden, run)
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    tau = cfg["ddpg"]["tau"]
+    cfg["ddpg"]["tau"] = 0.25
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    p = _train("--resume", str(run))
+    assert p.returncode == 2
+    assert f"ddpg.tau: {tau!r} in the checkpoint, 0.25 in config.yaml" in p.stderr, p.stderr[-500:]
+
+
 @pytest.mark.parametrize("override, expect", [("ddpg.tau=-1", "ddpg.tau=-1.0"),
                                               ("ddpg.tua=0.1", "ddpg.tua")])
 def test_bad_override_exits_with_one_line(override, expect, tmp_path):

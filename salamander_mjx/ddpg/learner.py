@@ -43,23 +43,44 @@ def init(key: jax.Array, obs_size: int, action_size: int, hidden=networks.HIDDEN
                      copy(actor))
 
 
+def actor_trains(update_index, warmup_updates: int, policy_delay: int = 1):
+    """Whether gradient update number `update_index` (0-based, counted over the run; may be traced)
+    trains the actor: not during the first `warmup_updates` (critic warm-up), then on every
+    `policy_delay`-th update (TD3's delayed policy updates; 1 = every update, DDPG)."""
+    after = update_index >= warmup_updates
+    if policy_delay == 1:
+        return after
+    return after & ((update_index - warmup_updates) % policy_delay == 0)
+
+
 def update(state: DDPGState, batch: Transition, hp: Hyperparams, train_actor=True):
-    """Returns (new state, metrics {critic_loss, actor_loss, q_mean, q_max}).
+    """Returns (new state, metrics {critic_loss, actor_loss, q_mean, q_max, actor_trained}).
 
     train_actor: bool (may be traced). When false only the critic and its target learn; the actor,
-    its Adam state and its target are returned unchanged (a critic warm-up, so that an untrained
-    critic's gradient does not pull the pre-trained actor away from its gait)."""
+    its Adam state and its target are returned unchanged and their gradient is not computed (a
+    critic warm-up, so that an untrained critic's gradient does not pull the pre-trained actor away
+    from its gait; or TD3's delayed policy updates). q_mean / q_max: the first critic on the batch
+    before this update (the values its loss was taken on); actor_loss is 0 where the actor did not
+    train (`actor_trained` says which)."""
     y = jax.lax.stop_gradient(losses.td_target(batch, state.target_actor, state.target_critic, hp.gamma))
-    c_loss, c_grad = jax.value_and_grad(losses.critic_loss)(state.critic, batch, y)
+    (c_loss, q), c_grad = jax.value_and_grad(losses.critic_loss_and_values, has_aux=True)(state.critic, batch, y)
     critic, critic_opt = optim.adam_update(c_grad, state.critic_opt, state.critic, hp.critic_lr)
-    a_loss, a_grad = jax.value_and_grad(losses.actor_loss)(state.actor, critic, batch.obs, state.anchor,
-                                                           hp.anchor_weight)
-    actor, actor_opt = optim.adam_update(a_grad, state.actor_opt, state.actor, hp.actor_lr)
-    target_actor = optim.soft_update(state.target_actor, actor, hp.tau)
-    keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(train_actor, n, o), new, old)  # noqa: E731
-    actor, actor_opt, target_actor = keep((actor, actor_opt, target_actor),
-                                          (state.actor, state.actor_opt, state.target_actor))
+
+    def actor_step(_):
+        a_loss, a_grad = jax.value_and_grad(losses.actor_loss)(state.actor, critic, batch.obs, state.anchor,
+                                                               hp.anchor_weight)
+        actor, actor_opt = optim.adam_update(a_grad, state.actor_opt, state.actor, hp.actor_lr)
+        return actor, actor_opt, optim.soft_update(state.target_actor, actor, hp.tau), a_loss
+
+    def actor_kept(_):
+        return state.actor, state.actor_opt, state.target_actor, jnp.zeros((), jnp.float32)
+
+    if isinstance(train_actor, bool):
+        actor, actor_opt, target_actor, a_loss = (actor_step if train_actor else actor_kept)(None)
+    else:  # traced: only the taken branch runs
+        actor, actor_opt, target_actor, a_loss = jax.lax.cond(train_actor, actor_step, actor_kept, None)
     target_critic = optim.soft_update(state.target_critic, critic, hp.tau)
-    q = networks.critic_apply(critic, batch.obs, batch.action)
-    metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": jnp.mean(q), "q_max": jnp.max(q)}
+    q0 = q[0]
+    metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": jnp.mean(q0), "q_max": jnp.max(q0),
+               "actor_trained": jnp.asarray(train_actor, jnp.float32)}
     return DDPGState(actor, critic, target_actor, target_critic, actor_opt, critic_opt, state.anchor), metrics

@@ -21,8 +21,14 @@ def td_target(batch: Transition, target_actor, target_critic, gamma) -> jnp.ndar
 
 def critic_loss(critic, batch: Transition, y) -> jnp.ndarray:
     """L = mean (y - Q(s, a))^2, eq. (10), summed over the critics of a pair; y is a constant."""
+    return critic_loss_and_values(critic, batch, y)[0]
+
+
+def critic_loss_and_values(critic, batch: Transition, y):
+    """(critic_loss, Q of every critic on the batch [n_critics, batch]): the values come free with
+    the loss (for `jax.value_and_grad(..., has_aux=True)`)."""
     q = networks.critic_values(critic, batch.obs, batch.action)
-    return jnp.sum(jnp.mean((y - q) ** 2, axis=-1))
+    return jnp.sum(jnp.mean((y - q) ** 2, axis=-1)), q
 
 
 def actor_loss(actor, critic, obs, anchor=None, anchor_weight=0.0) -> jnp.ndarray:

@@ -134,11 +134,18 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
     v_reset = jax.vmap(env.reset)
     v_step = env.step_batch
 
+    def start_y(key):  # [n] where training episodes start along the course [m]
+        return jax.random.uniform(key, (n,), jnp.float32, 0.0, t.reset_y_max)
+
     def init(key: jax.Array, actor=None) -> TrainState:
         k_net, k_env, k_run = jax.random.split(key, 3)
         ddpg = learner.init(k_net, env.observation_size, env.action_size, actor=actor, n_critics=d.critics)
         buf = replay.replay_init(d.replay_capacity, env.observation_size, env.action_size)
-        env_state = v_reset(jax.random.split(k_env, n))
+        if t.reset_y_max > 0:
+            k_env, k_y = jax.random.split(k_env)
+            env_state = v_reset(jax.random.split(k_env, n), None, start_y(k_y))
+        else:
+            env_state = v_reset(jax.random.split(k_env, n))
         z = jnp.zeros(n, jnp.float32)
         ts = TrainState(ddpg, buf, env_state, jnp.broadcast_to(mu, (n, 26)).astype(jnp.float32), k_run,
                         jnp.int32(0), jnp.int32(0), z, jnp.full(n, -jnp.inf, jnp.float32),
@@ -168,7 +175,11 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
                  "progress": nxt.obs[:, 4], "bad": bad, "reward": nxt.reward, "drive": cpg.from_action(a)[:, DRIVE],
                  "in_mud": nxt.obs[:, 1]}
         # Auto-reset finished envs to the start line (their terrain is kept).
-        fresh = v_reset(nxt.info["rng"], nxt.info["terrain"])
+        if t.reset_y_max > 0:
+            key, k_y = jax.random.split(key)
+            fresh = v_reset(nxt.info["rng"], nxt.info["terrain"], start_y(k_y))
+        else:
+            fresh = v_reset(nxt.info["rng"], nxt.info["terrain"])
         pick = lambda f, c: jnp.where(done.reshape((-1,) + (1,) * (c.ndim - 1)), f, c)  # noqa: E731
         env_state = jax.tree.map(pick, fresh, nxt)
         ep_return = jnp.where(done, 0.0, ep_return)
@@ -179,18 +190,22 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
             def body(carry, k):
                 ddpg, n_done = carry
                 batch = parallel.shard_batch(replay.replay_sample(buf, k, d.batch_size))
-                ddpg, m = learner.update(ddpg, batch, hp, train_actor=n_done >= d.critic_warmup_updates)
+                train_actor = learner.actor_trains(n_done, d.critic_warmup_updates, d.policy_delay)
+                ddpg, m = learner.update(ddpg, batch, hp, train_actor=train_actor)
                 return (ddpg, n_done + 1), m
             (ddpg, _), m = jax.lax.scan(body, (ddpg, ts.updates), jax.random.split(k_upd, d.updates_per_step))
             return ddpg, m
 
         def no_updates(ddpg):
             z = jnp.zeros(d.updates_per_step, jnp.float32)
-            return ddpg, {"critic_loss": z, "actor_loss": z, "q_mean": z, "q_max": z}
+            return ddpg, {"critic_loss": z, "actor_loss": z, "q_mean": z, "q_max": z, "actor_trained": z}
 
         ready = (env_steps > d.warmup_steps) & (buf.size >= d.batch_size) & (d.updates_per_step > 0)
         ddpg, m = jax.lax.cond(ready, updates, no_updates, ts.ddpg)
+        trained = m.pop("actor_trained")
         stats.update({k: jnp.mean(v) for k, v in m.items()})
+        # The actor loss averaged over the updates that trained the actor (nan if none did).
+        stats["actor_loss"] = jnp.sum(m["actor_loss"] * trained) / jnp.sum(trained)
         stats["updated"] = ready
         ts = TrainState(ddpg, buf, env_state, x, key, env_steps,
                         ts.updates + jnp.where(ready, d.updates_per_step, 0).astype(jnp.int32), ep_return, ep_qmax,
@@ -234,7 +249,9 @@ def abstract(ts: TrainState):
 
 
 def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
-    """Deterministic episodes from the start line; `policy(obs [n, 7]) -> action [n, 26]`.
+    """Deterministic episodes from the start line; `policy(obs [n, 7]) -> action [n, 26]`, or a
+    pair `(fn, params)` with `fn(params, obs) -> action` (params are passed to the compiled
+    rollout as arguments, not baked into it as constants).
 
     Returns dict: success_rate, reached [n], outcome (fractions of episodes that reached the target,
     left the course sideways, fell behind the start, hit the time limit), progress [n] (y at the
@@ -243,20 +260,52 @@ def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
     policy never saw that terrain), trace (xy [T, n, 2], drive [T, n], NaN after each episode's end)
     for plots.
     """
-    n_steps = int(round(cfg.task.episode_length_s / env.dt))
-    s0 = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(cfg.seed), n_episodes))
+    return evaluate_many(cfg, env, [policy], n_episodes)[0]
 
-    def body(carry, _):
+
+def evaluate_many(cfg: Config, env: SalamanderEnv, policies, n_episodes: int):
+    """`evaluate` for several policies in one batched rollout of len(policies) * n_episodes envs
+    (one compile, one wider batch): each policy gets the same n_episodes starts (episode i starts
+    from the same CPG phases for every policy), so their results are paired. Returns one dict per
+    policy, as `evaluate`."""
+    pol = [p if isinstance(p, tuple) else (lambda _, o, f=p: f(o), None) for p in policies]
+    k = len(pol)
+    n_steps = int(round(cfg.task.episode_length_s / env.dt))
+    keys = jax.random.split(jax.random.PRNGKey(cfg.seed), n_episodes)
+    s0 = jax.vmap(env.reset)(jnp.concatenate([keys] * k))
+
+    def body(carry, _, params):
         s, alive = carry
-        a = policy(s.obs)
+        a = jnp.concatenate([fn(pr, s.obs[i * n_episodes:(i + 1) * n_episodes])
+                             for i, (fn, pr) in enumerate(zip([f for f, _ in pol], params))])
         p = cpg.from_action(a)
         nxt = env.step_batch(s, a)
         out = {"alive": alive, "reached": (nxt.info["reached"] > 0) & alive, "params": p,
                "mud": s.obs[:, 1] > 0.5, "xy": nxt.obs[:, 3:5]}
         return (nxt, alive & ~(nxt.done > 0)), out
 
-    run = jax.jit(lambda s: jax.lax.scan(body, (s, jnp.ones(n_episodes, bool)), None, length=n_steps)[1])
-    o = jax.tree.map(np.asarray, run(s0))
+    @jax.jit
+    def run(s, params):
+        return jax.lax.scan(functools.partial(body, params=params), (s, jnp.ones(k * n_episodes, bool)), None,
+                            length=n_steps)[1]
+
+    params = [pr for _, pr in pol]
+    if jax.device_count() > 1 and (k * n_episodes) % jax.device_count() == 0:
+        # Episodes split over the devices (one per core), the policies' weights on every device.
+        s0 = parallel.shard_envs(s0)
+        params = jax.device_put(params, NamedSharding(parallel.env_sharding().mesh, PartitionSpec()))
+    else:  # all on the first device (weights trained on several devices come back from all of them)
+        params = jax.device_put(params, jax.devices()[0])
+    o_all = jax.tree.map(np.asarray, run(s0, params))
+    y0_all = np.asarray(s0.obs[:, 4])
+    sl = lambda i: slice(i * n_episodes, (i + 1) * n_episodes)  # noqa: E731
+    return [_episode_results(cfg, env, {kk: v[:, sl(i)] for kk, v in o_all.items()}, y0_all[sl(i)])
+            for i in range(k)]
+
+
+def _episode_results(cfg: Config, env: SalamanderEnv, o, y0):
+    """The `evaluate` dict from one policy's recorded rollout o (each [T, n, ..])."""
+    n_episodes = o["alive"].shape[1]
     reached = o["reached"].any(axis=0)
     first = np.where(reached, o["reached"].argmax(axis=0) + 1, -1)
     alive, mud = o["alive"], o["mud"]
@@ -279,7 +328,7 @@ def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
         "reached": reached,
         "outcome": {"reached": float(reached.mean()), "left_side": float(left.mean()),
                     "behind": float(behind.mean()), "time_limit": float((~reached & ~left & ~behind).mean())},
-        "progress": end_xy[:, 1] - np.asarray(s0.obs[:, 4]),
+        "progress": end_xy[:, 1] - y0,
         "time_to_target": np.where(reached, first * env.dt, np.nan),
         "mean_params_ground": mean_params(~mud),
         "mean_params_mud": mean_params(mud),
