@@ -22,8 +22,8 @@ ddpg:
   critics: 2               # clipped double-Q (TD3's critic pair): 0.30 vs 0.23 success with the slow noise below
   tau: 0.005
   batch_size: 256
-  updates_per_step: 128    # cheap next to 1 s of physics for 1024 envs: 98-116 env steps/s vs 111-127 at 32
-  critic_warmup_updates: 1280
+  updates_per_step: 256    # the critic is update-limited: success 0.64 vs 0.30 at 128 (runs K2, I); 91-101 env steps/s
+  critic_warmup_updates: 2560  # the first 10 env steps train only the critic
   anchor_weight: 0.25      # pull towards the pre-trained actor (0: plain DDPG)
   noise_mu: 0.0
   noise_beta: 0.02         # slow OU noise (50 s correlation): a gait is held long enough for its 1 s reward to show it

@@ -12,6 +12,7 @@ ddpg:
   warmup_steps: 2
   n_step: 3
   critic_warmup_updates: 2  # the actor starts learning mid-run: resume tests cover both phases
+  policy_delay: 2           # and the delayed (TD3) actor and target updates
   anchor_weight: 0.25
 train:
   num_envs: 4

@@ -140,7 +140,8 @@ class DDPGConfig:
     critic_warmup_updates: int = _f(0, "gradient updates that train only the critic; the actor keeps its pre-trained "
                                     "weights until then", 0, 1 << 30)
     policy_delay: int = _f(1, "after the warm-up, the actor and its target learn on every policy_delay-th update only "
-                           "(1: every update, DDPG; 2: TD3's delayed policy updates); the critic learns on all", 1, 1 << 20)
+                           "(1: every update, DDPG; 2: TD3's delayed policy updates, the target critic then moves with them too); "
+                           "the critic learns on all", 1, 1 << 20)
     noise_mu: float = _f(0.3, "OU noise mean on the drive (eq. 12) [drive units]", -10.0, 10.0)
     noise_beta: float = _f(0.5, "OU mean-reversion rate on the drive [1/s]", 0.0, 100.0)
     noise_sigma: float = _f(0.1, "OU volatility on the drive [drive units / sqrt(s)]", 0.0, 10.0)

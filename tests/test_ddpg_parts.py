@@ -183,6 +183,25 @@ def test_actor_trains_after_the_warmup_on_every_delayed_update():
                                   [False] * 4 + [True, False] * 4)
     np.testing.assert_array_equal(np.asarray(jax.jit(lambda i: learner.actor_trains(i, 3, 3))(jnp.asarray(idx))),
                                   [False] * 3 + [True, False, False] * 3)
+    # The target critic: every update in the warm-up, then with the actor (TD3); always for delay 1.
+    np.testing.assert_array_equal(learner.critic_target_moves(idx, 4, 2), [True] * 4 + [True, False] * 4)
+    assert learner.critic_target_moves(idx, 4, 1) is True
+
+
+def test_update_can_keep_the_target_critic():
+    """update_critic_target=False: the critic learns, its target stays bitwise; True moves it."""
+    key = jax.random.PRNGKey(14)
+    st = learner.init(key, 7, 26, hidden=(16,))
+    b = _random_batch(key)
+    f = jax.jit(learner.update)
+    kept, _ = f(st, b, learner.Hyperparams(), jnp.asarray(True), jnp.asarray(False))
+    moved, _ = f(st, b, learner.Hyperparams(), jnp.asarray(True), jnp.asarray(True))
+    for a, c in zip(jax.tree.leaves(kept.target_critic), jax.tree.leaves(st.target_critic)):
+        np.testing.assert_array_equal(a, c)
+    assert any(not np.array_equal(a, c) for a, c in zip(jax.tree.leaves(moved.target_critic),
+                                                         jax.tree.leaves(st.target_critic)))
+    for a, c in zip(jax.tree.leaves(kept.critic), jax.tree.leaves(moved.critic)):
+        np.testing.assert_array_equal(a, c)
 
 
 def test_anchor_term_pulls_the_actor_back_to_its_pre_trained_outputs():

@@ -53,7 +53,16 @@ def actor_trains(update_index, warmup_updates: int, policy_delay: int = 1):
     return after & ((update_index - warmup_updates) % policy_delay == 0)
 
 
-def update(state: DDPGState, batch: Transition, hp: Hyperparams, train_actor=True):
+def critic_target_moves(update_index, warmup_updates: int, policy_delay: int = 1):
+    """Whether update `update_index` soft-updates the target critic: always during the critic
+    warm-up and with policy_delay 1 (DDPG); after the warm-up with a delay, only on the updates
+    that train the actor (TD3 moves both targets together, every policy_delay-th update)."""
+    if policy_delay == 1:
+        return True
+    return (update_index < warmup_updates) | actor_trains(update_index, warmup_updates, policy_delay)
+
+
+def update(state: DDPGState, batch: Transition, hp: Hyperparams, train_actor=True, update_critic_target=True):
     """Returns (new state, metrics {critic_loss, actor_loss, q_mean, q_max, actor_trained}).
 
     train_actor: bool (may be traced). When false only the critic and its target learn; the actor,
@@ -61,7 +70,8 @@ def update(state: DDPGState, batch: Transition, hp: Hyperparams, train_actor=Tru
     critic warm-up, so that an untrained critic's gradient does not pull the pre-trained actor away
     from its gait; or TD3's delayed policy updates). q_mean / q_max: the first critic on the batch
     before this update (the values its loss was taken on); actor_loss is 0 where the actor did not
-    train (`actor_trained` says which)."""
+    train (`actor_trained` says which). update_critic_target (may be traced): false keeps the
+    target critic (TD3 moves both targets only on its delayed policy updates)."""
     y = jax.lax.stop_gradient(losses.td_target(batch, state.target_actor, state.target_critic, hp.gamma))
     (c_loss, q), c_grad = jax.value_and_grad(losses.critic_loss_and_values, has_aux=True)(state.critic, batch, y)
     critic, critic_opt = optim.adam_update(c_grad, state.critic_opt, state.critic, hp.critic_lr)
@@ -80,6 +90,9 @@ def update(state: DDPGState, batch: Transition, hp: Hyperparams, train_actor=Tru
     else:  # traced: only the taken branch runs
         actor, actor_opt, target_actor, a_loss = jax.lax.cond(train_actor, actor_step, actor_kept, None)
     target_critic = optim.soft_update(state.target_critic, critic, hp.tau)
+    if not (isinstance(update_critic_target, bool) and update_critic_target):
+        target_critic = jax.tree.map(lambda n, o: jnp.where(update_critic_target, n, o), target_critic,
+                                     state.target_critic)
     q0 = q[0]
     metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": jnp.mean(q0), "q_max": jnp.max(q0),
                "actor_trained": jnp.asarray(train_actor, jnp.float32)}

@@ -191,7 +191,8 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
                 ddpg, n_done = carry
                 batch = parallel.shard_batch(replay.replay_sample(buf, k, d.batch_size))
                 train_actor = learner.actor_trains(n_done, d.critic_warmup_updates, d.policy_delay)
-                ddpg, m = learner.update(ddpg, batch, hp, train_actor=train_actor)
+                move_target = learner.critic_target_moves(n_done, d.critic_warmup_updates, d.policy_delay)
+                ddpg, m = learner.update(ddpg, batch, hp, train_actor=train_actor, update_critic_target=move_target)
                 return (ddpg, n_done + 1), m
             (ddpg, _), m = jax.lax.scan(body, (ddpg, ts.updates), jax.random.split(k_upd, d.updates_per_step))
             return ddpg, m
