@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import salamander_mjx as sm
 from salamander_mjx import cpg
@@ -28,6 +29,9 @@ def test_evaluate_many_equals_each_policy_alone():
         np.testing.assert_array_equal(b["reached"], a["reached"])
         np.testing.assert_allclose(b["mean_params_ground"], a["mean_params_ground"], rtol=1e-5)
         np.testing.assert_allclose(b["trace"]["xy"], a["trace"]["xy"], rtol=0, atol=1e-5)
+    for b in both:  # every episode has exactly one outcome
+        assert sum(b["outcome"].values()) == pytest.approx(1.0)
+        assert set(b["outcome"]) == {"reached", "left_side", "behind", "bad_state", "time_limit"}
     # The two policies really differ (else the slicing could be wrong unnoticed).
     assert np.abs(both[0]["mean_params_ground"] - both[1]["mean_params_ground"]).max() > 1e-2
     np.testing.assert_allclose(both[1]["mean_params_ground"], cpg.PAPER_GROUND, rtol=1e-5, atol=1e-6)

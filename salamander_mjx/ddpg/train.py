@@ -255,7 +255,8 @@ def evaluate(cfg: Config, env: SalamanderEnv, policy, n_episodes: int):
     rollout as arguments, not baked into it as constants).
 
     Returns dict: success_rate, reached [n], outcome (fractions of episodes that reached the target,
-    left the course sideways, fell behind the start, hit the time limit), progress [n] (y at the
+    left the course sideways, fell behind the start, ended in an exploding physics state
+    (`bad_state`), hit the time limit), progress [n] (y at the
     episode's end minus y at the start) [m], time_to_target [n] (nan if not
     reached), mean_params_ground / mean_params_mud [26] (physical units, Table 1 order; nan if the
     policy never saw that terrain), trace (xy [T, n, 2], drive [T, n], NaN after each episode's end)
@@ -282,7 +283,7 @@ def evaluate_many(cfg: Config, env: SalamanderEnv, policies, n_episodes: int):
         p = cpg.from_action(a)
         nxt = env.step_batch(s, a)
         out = {"alive": alive, "reached": (nxt.info["reached"] > 0) & alive, "params": p,
-               "mud": s.obs[:, 1] > 0.5, "xy": nxt.obs[:, 3:5]}
+               "mud": s.obs[:, 1] > 0.5, "xy": nxt.obs[:, 3:5], "bad": (nxt.info["bad_state"] > 0) & alive}
         return (nxt, alive & ~(nxt.done > 0)), out
 
     @jax.jit
@@ -320,19 +321,23 @@ def _episode_results(cfg: Config, env: SalamanderEnv, o, y0):
     # Each episode's last step: where it reached the target, left the course, or ran out of time
     # (envs keep stepping after `done` in this scan; those steps are masked out).
     last = alive.sum(axis=0) - 1
-    end_xy = xy[last, np.arange(n_episodes)]
+    bad = o["bad"].any(axis=0)  # the physics exploded: the env was reset in place, so its last xy is the
+    last = np.where(bad, last - 1, last)  # start; such an episode ends where it was one step before
+    end_xy = np.where((last >= 0)[:, None], xy[np.maximum(last, 0), np.arange(n_episodes)],
+                      np.stack([np.zeros(n_episodes), y0], 1))
     t = cfg.task
-    left = ~reached & (np.abs(end_xy[:, 0]) > t.course_half_width)
-    behind = ~reached & ~left & (end_xy[:, 1] < -t.behind_limit)
+    left = ~reached & ~bad & (np.abs(end_xy[:, 0]) > t.course_half_width)
+    behind = ~reached & ~bad & ~left & (end_xy[:, 1] < -t.behind_limit)
     return {
         "success_rate": float(reached.mean()),
         "reached": reached,
         "outcome": {"reached": float(reached.mean()), "left_side": float(left.mean()),
-                    "behind": float(behind.mean()), "time_limit": float((~reached & ~left & ~behind).mean())},
+                    "behind": float(behind.mean()), "bad_state": float(bad.mean()),
+                    "time_limit": float((~reached & ~left & ~behind & ~bad).mean())},
         "progress": end_xy[:, 1] - y0,
         "time_to_target": np.where(reached, first * env.dt, np.nan),
         "mean_params_ground": mean_params(~mud),
         "mean_params_mud": mean_params(mud),
         # NaN after each episode's end, so plots stop where the episode did.
-        "trace": {"xy": np.where(alive[..., None], xy, np.nan), "drive": np.where(alive, o["params"][:, :, DRIVE], np.nan)},
+        "trace": {"xy": np.where((alive & ~o["bad"])[..., None], xy, np.nan), "drive": np.where(alive, o["params"][:, :, DRIVE], np.nan)},
     }
