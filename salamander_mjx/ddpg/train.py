@@ -174,7 +174,7 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
         stats = {"done": done, "return": ep_return, "qmax": ep_qmax, "reached": nxt.info["reached"] > 0,
                  "progress": nxt.obs[:, 4], "bad": bad, "reward": nxt.reward, "drive": cpg.from_action(a)[:, DRIVE],
                  "in_mud": nxt.obs[:, 1]}
-        # Auto-reset finished envs to the start line (their terrain is kept).
+        # Auto-reset finished envs to the start line, or along the course with train.reset_y_max (terrain kept).
         if t.reset_y_max > 0:
             key, k_y = jax.random.split(key)
             fresh = v_reset(nxt.info["rng"], nxt.info["terrain"], start_y(k_y))
