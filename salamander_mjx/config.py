@@ -133,6 +133,9 @@ class DDPGConfig:
     warmup_steps: int = _f(5, "batched env steps collected before the first update", 0, 1 << 30)
     anchor_weight: float = _f(0.0, "weight of the actor's pull towards its pre-trained outputs, lambda * sum_i "
                               "(mu_i - mu0_i)^2 (0: plain DDPG)", 0.0, 1e3)
+    anchor_ground_factor: float = _f(1.0, "the anchor weight on firm-ground states is anchor_weight x this (the "
+                                     "pre-training's labels are the firm-ground gait; 1: the same pull everywhere)",
+                                     0.0, 1e3)
     critics: int = _f(1, "critics: 1 (DDPG) or 2 (a pair; TD targets use the smaller target Q, clipped "
                       "double-Q as in TD3)", choices=(1, 2))
     n_step: int = _f(1, "steps summed into each replayed transition's return (1: the one-step target of eq. 9; "

@@ -222,6 +222,29 @@ def test_anchor_term_pulls_the_actor_back_to_its_pre_trained_outputs():
     assert dist(p) < 0.2 * dist(moved)
 
 
+def test_anchor_weight_by_terrain():
+    """anchor_ground_factor f: weight lambda * f on ground states (obs[GROUND_OBS] = 1), lambda in
+    mud; the loss is the per-state weighted mean; with a flat critic Adam pulls the ground outputs
+    back and leaves the mud outputs where they are when lambda_mud = 0; f = 1 is the scalar weight."""
+    key = jax.random.PRNGKey(12)
+    st = learner.init(key, 7, 26, hidden=(16,))
+    ground = jnp.tile(jnp.array([1.0, 0, 0, 0.1, 0.5, 0, 0.1]), (8, 1))
+    mud = jnp.tile(jnp.array([0.0, 1, 0, 0.1, 3.0, 0, 0.05]), (8, 1))
+    obs = jnp.concatenate([ground, mud])
+    w = learner.anchor_weights(obs, learner.Hyperparams(anchor_weight=0.5, anchor_ground_factor=4.0))
+    np.testing.assert_allclose(np.asarray(w), [2.0] * 8 + [0.5] * 8)
+    assert learner.anchor_weights(obs, learner.Hyperparams(anchor_weight=0.5)) == 0.5
+    flat = [{"w": jnp.zeros((33, 1)), "b": jnp.zeros(1)}]
+    moved = jax.tree.map(lambda x: x + 0.3, st.actor)
+    d = np.asarray(jnp.sum((networks.actor_apply(moved, obs) - networks.actor_apply(st.anchor, obs)) ** 2, -1))
+    np.testing.assert_allclose(float(losses.actor_loss(moved, flat, obs, st.anchor, w)),
+                               float(np.mean(np.asarray(w) * d)), rtol=1e-5)
+    hp = learner.Hyperparams(anchor_weight=0.0, anchor_ground_factor=1e3)  # only ground anchored
+    np.testing.assert_allclose(np.asarray(learner.anchor_weights(obs, hp)), [0.0] * 16)
+    hp = learner.Hyperparams(anchor_weight=1.0, anchor_ground_factor=0.0)  # only mud anchored
+    np.testing.assert_allclose(np.asarray(learner.anchor_weights(obs, hp)), [0.0] * 8 + [1.0] * 8)
+
+
 def test_ou_noise_mean_reverts_to_mu():
     x = jnp.zeros((2000, 1))
     key = jax.random.PRNGKey(9)

@@ -7,6 +7,7 @@ import pytest
 from brax import envs
 
 import salamander_mjx as sm
+from salamander_mjx.ddpg.learner import GROUND_OBS
 
 N = 4
 
@@ -214,3 +215,5 @@ def test_start_y_translates_the_robot_and_its_motion(small_env, batched_step):
     in_mud = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain).batched(N, mud_start=np.full(N, 1.0))
     s = jax.vmap(small_env.reset)(keys, in_mud, d)
     np.testing.assert_array_equal(np.asarray(s.obs[:, 1]), [0.0, 0.0, 1.0, 1.0])
+    # the learner's terrain-dependent anchor reads ground from this entry of the observation
+    np.testing.assert_array_equal(np.asarray(s.obs[:, GROUND_OBS]), [1.0, 1.0, 0.0, 0.0])

@@ -29,6 +29,21 @@ class Hyperparams(NamedTuple):
     gamma: float = 0.99
     tau: float = 1e-3
     anchor_weight: float = 0.0
+    anchor_ground_factor: float = 1.0  # anchor weight x this on states whose obs[GROUND_OBS] is 1
+
+
+GROUND_OBS = 0  # the env's observation starts with its terrain one-hot, ground first (env.py `_obs`)
+
+
+def anchor_weights(obs: jnp.ndarray, hp: Hyperparams):
+    """The anchor weight of each state [batch]: `hp.anchor_weight` in mud (any state that is not
+    ground), x `hp.anchor_ground_factor` on firm ground, where the supervised pre-training was
+    labelled (Sect. 3.1: ground states, PAPER_GROUND). A factor of exactly 1 (a Python number)
+    returns the scalar weight, the same arithmetic as a state-independent anchor."""
+    f = hp.anchor_ground_factor
+    if isinstance(f, (int, float)) and f == 1.0:
+        return hp.anchor_weight
+    return hp.anchor_weight * (1.0 + (f - 1.0) * obs[..., GROUND_OBS])
 
 
 def init(key: jax.Array, obs_size: int, action_size: int, hidden=networks.HIDDEN, actor=None,
@@ -78,7 +93,7 @@ def update(state: DDPGState, batch: Transition, hp: Hyperparams, train_actor=Tru
 
     def actor_step(_):
         a_loss, a_grad = jax.value_and_grad(losses.actor_loss)(state.actor, critic, batch.obs, state.anchor,
-                                                               hp.anchor_weight)
+                                                               anchor_weights(batch.obs, hp))
         actor, actor_opt = optim.adam_update(a_grad, state.actor_opt, state.actor, hp.actor_lr)
         return actor, actor_opt, optim.soft_update(state.target_actor, actor, hp.tau), a_loss
 
