@@ -108,8 +108,9 @@ class TaskConfig:
     behind_limit: float = _f(1.0, "episode ends if the robot goes this far behind the start line [m]", 0.0, 100.0)
     reward: str = _f("eq11", "per-step reward [m/s]. eq11: V cos(delta) - V |sin(delta)| of the girdle velocity over the "
                      "control step (the paper's eq. 11); progress: (dy - d|x|) / dt, forward speed minus the rate of moving "
-                     "away from the centre line (its sum telescopes to y - |x|, so sway within a gait cycle cancels)",
-                     choices=("eq11", "progress"))
+                     "away from the centre line (its sum telescopes to y - |x|, so sway within a gait cycle cancels); "
+                     "progress_com: the same of the robot's centre of mass (a change of body shape does not pay)",
+                     choices=("eq11", "progress", "progress_com"))
     episode_length_s: float = _f(60.0, "time limit of an episode (truncation, not termination) [s]", 0.1, 1e5)
     reset_phase_noise: float = _f(0.0, "each oscillator's initial phase is shifted by U(-this, this) at every reset, drawn from the env's key "
                                   "(0: deterministic start; pi: uniform) [rad]", 0.0, 3.1416)

@@ -6,7 +6,8 @@ Action [26]: the CPG parameters of Table 1 normalized to [-1, 1] (`cpg.from_acti
 Reward (`task.reward`, see `task_reward`): "eq11", the paper's r = V cos(delta) - V |sin(delta)|, V
 the speed of the girdle midpoint and delta the angle between its direction of motion and the
 start-to-target direction (+y); or "progress", forward speed minus the rate of moving away from
-the centre line (the default preset's choice, docs/learning.md says why).
+the centre line (the default preset's choice, docs/learning.md says why); or "progress_com", the
+same measured on the whole robot's centre of mass instead of the girdle midpoint.
 
 `step` never leaves a non-finite value in an observation or reward: an env whose physics or CPG
 state becomes non-finite or explodes (|qvel| > task.max_speed in any substep, or the girdle
@@ -33,7 +34,8 @@ OBS_SIZE = 7
 
 
 def task_reward(kind: str, xy: jax.Array, prev_xy: jax.Array, dt: float) -> jax.Array:
-    """Reward of one control step [m/s] from the girdle midpoint before and after it [2] (m).
+    """Reward of one control step [m/s] from a point of the robot before and after it [2] (m): the
+    girdle midpoint, or for "progress_com" the whole robot's centre of mass.
 
     "eq11": V cos(delta) - V |sin(delta)| with V the speed and delta the angle between the step's
       velocity and the target direction +y (the paper's eq. 11) = v_y - |v_x|.
@@ -41,13 +43,17 @@ def task_reward(kind: str, xy: jax.Array, prev_xy: jax.Array, dt: float) -> jax.
       line x = 0. Over an episode it sums to (y - |x|) at the end minus at the start (divided by
       dt), so the lateral sway of the girdles within a gait cycle cancels instead of costing
       |v_x| at every step; a robot walking straight along the centre line gets the same as eq11.
+    "progress_com": the "progress" formula applied to the centre of mass. A change of body shape
+      (e.g. of the phase biases) moves the girdle midpoint relative to the rest of the robot at
+      once, which "progress" pays as if it were locomotion; the centre of mass moves only under
+      the external (contact and mud) forces.
     """
     if kind == "eq11":
         vel = (xy - prev_xy) / dt
         return vel[1] - jnp.abs(vel[0])
-    if kind == "progress":
+    if kind in ("progress", "progress_com"):
         return ((xy[1] - prev_xy[1]) - (jnp.abs(xy[0]) - jnp.abs(prev_xy[0]))) / dt
-    raise ValueError(f"task.reward={kind!r}: allowed: 'eq11', 'progress'")
+    raise ValueError(f"task.reward={kind!r}: allowed: 'eq11', 'progress', 'progress_com'")
 
 
 class SalamanderEnv(Env):
@@ -176,7 +182,11 @@ class SalamanderEnv(Env):
         tp = info["terrain"]
         xy = self._girdle_xy(data)
         vel = (xy - info["prev_xy"]) / self.ctrl_dt
-        reward = task_reward(self.cfg.task.reward, xy, info["prev_xy"], self.ctrl_dt)
+        if self.cfg.task.reward == "progress_com":  # subtree_com[0]: the centre of mass of everything
+            point, prev_point = data.subtree_com[0, :2], state.pipeline_state.subtree_com[0, :2]
+        else:
+            point, prev_point = xy, info["prev_xy"]
+        reward = task_reward(self.cfg.task.reward, point, prev_point, self.ctrl_dt)
         steps = info["steps"] + 1
 
         bad = ~(_all_finite(data.qpos) & _all_finite(data.qvel) & _all_finite(cs.phase)

@@ -101,6 +101,31 @@ def test_progress_reward_telescopes_and_ignores_sway():
     assert float(jnp.mean(r)) > 0.0 > float(jnp.mean(r11))
 
 
+def test_progress_com_reward_is_the_centre_of_mass_progress():
+    """task.reward=progress_com pays (dy - d|x|)/dt of the whole robot's centre of mass (MJX's
+    subtree_com of the world body) between the states before and after each step, not of the
+    girdle midpoint; its sum telescopes to the centre of mass's own (y - |x|) change."""
+    env = sm.make_env(sm.load_config("default", ["sim.ctrl_dt=0.05", "task.reset_phase_noise=0",
+                                                 "task.reward=progress_com"]))
+    step = jax.jit(env.step)
+    s = env.reset(jax.random.PRNGKey(0))
+    a = sm.cpg.to_action(sm.cpg.PAPER_GROUND)
+    start = np.asarray(s.pipeline_state.subtree_com[0, :2])
+    rewards, girdle = [], []
+    for _ in range(30):
+        prev_obs = np.asarray(s.obs[3:5])
+        s = step(s, a)
+        rewards.append(float(s.reward))
+        girdle.append(float(sm.env.task_reward("progress", s.obs[3:5], prev_obs, env.ctrl_dt)))
+    end = np.asarray(s.pipeline_state.subtree_com[0, :2])
+    total = np.sum(rewards) * env.ctrl_dt
+    np.testing.assert_allclose(total, (end[1] - abs(end[0])) - (start[1] - abs(start[0])), atol=1e-5)
+    # the centre of mass sits between head and tail (the robot walks towards +y from y ~ 0)
+    assert abs(start[1] - float(env.reset(jax.random.PRNGKey(0)).obs[4])) < 0.7
+    assert float(s.obs[4]) > 0.05  # it walked
+    assert np.max(np.abs(np.asarray(rewards) - np.asarray(girdle))) > 1e-3  # not the girdle's progress
+
+
 def test_unknown_reward_kind_is_refused():
     with pytest.raises(sm.config.ConfigError, match="task.reward"):
         sm.load_config("default", ["task.reward=speed"])
