@@ -201,6 +201,7 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
         "mean_progress_m": float(np.mean(ev["progress"])), "baseline_mean_progress_m": float(np.mean(base["progress"])),
         "mean_time_to_target_s": float(np.nanmean(ev["time_to_target"])) if ev["reached"].any() else None,
         "outcome": ev["outcome"], "baseline_outcome": base["outcome"],
+        "flipped_rate": ev["flipped_rate"], "baseline_flipped_rate": base["flipped_rate"],
         "param_names": list(sm.cpg.PARAM_NAMES),
         "mean_params_ground": _listify(ev["mean_params_ground"]), "mean_params_mud": _listify(ev["mean_params_mud"]),
         "paper_ground": _listify(sm.cpg.PAPER_GROUND), "paper_mud": _listify(sm.cpg.PAPER_MUD),
@@ -211,7 +212,8 @@ def _train(cfg, run: pathlib.Path, resume: bool) -> int:
     (run / "eval.json").write_text(json.dumps(result, indent=1))
     _plots(run, losses, episodes, ev, base, cfg)
     print(f"eval: success_rate {result['success_rate']:.2f} (baseline PAPER_GROUND {result['baseline_success_rate']:.2f}) "
-          f"over {cfg.train.eval_episodes} episodes; wrote {run}/eval.json", flush=True)
+          f"over {cfg.train.eval_episodes} episodes, upside down in {result['flipped_rate']:.2f} "
+          f"(baseline {result['baseline_flipped_rate']:.2f}); wrote {run}/eval.json", flush=True)
     return 0
 
 

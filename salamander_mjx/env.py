@@ -259,6 +259,12 @@ class SalamanderEnv(Env):
         return terrain.mud_forces(tp, data, self.idx, C.LINK_HALF_HEIGHT, C.FOOT_RADIUS)
 
     # ----- observation ---------------------------------------------------------------------
+    def uprightness(self, data) -> jax.Array:
+        """The smaller of the two girdle links' up-vector z components [] (1 upright, 0 on its
+        side, < 0 upside down). Not part of the 7-d observation (the paper's state has no
+        orientation); evaluation reports the episodes in which it went below 0."""
+        return jnp.min(data.xmat[self.idx.girdle_bodies, 2, 2])
+
     def _girdle_xy(self, data) -> jax.Array:
         g = self.idx.girdle_bodies
         return 0.5 * (data.xpos[g[0], :2] + data.xpos[g[1], :2])

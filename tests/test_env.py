@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax import envs
+from mujoco import mjx
 
 import salamander_mjx as sm
 from salamander_mjx.ddpg.learner import GROUND_OBS
@@ -124,6 +125,19 @@ def test_progress_com_reward_is_the_centre_of_mass_progress():
     assert abs(start[1] - float(env.reset(jax.random.PRNGKey(0)).obs[4])) < 0.7
     assert float(s.obs[4]) > 0.05  # it walked
     assert np.max(np.abs(np.asarray(rewards) - np.asarray(girdle))) > 1e-3  # not the girdle's progress
+
+
+def test_uprightness_is_one_at_rest_and_minus_one_upside_down(small_env):
+    """The girdles' up-vector z: 1 for the robot at rest, -1 after rolling it 180 deg about its
+    long axis (the free joint's quaternion, forward kinematics by MJX), ~0 on its side."""
+    s = small_env.reset(jax.random.PRNGKey(0))
+    assert float(small_env.uprightness(s.pipeline_state)) == pytest.approx(1.0, abs=1e-6)
+    q0 = small_env.idx.root_qpos + 3
+    kin = jax.jit(mjx.kinematics)
+    for quat, want in (([0.0, 0.0, 1.0, 0.0], -1.0), ([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0], 0.0)):
+        qpos = s.pipeline_state.qpos.at[q0:q0 + 4].set(jnp.asarray(quat, jnp.float32))
+        d = kin(small_env.mjx_model, s.pipeline_state.replace(qpos=qpos))
+        assert float(small_env.uprightness(d)) == pytest.approx(want, abs=1e-5)
 
 
 def test_unknown_reward_kind_is_refused():

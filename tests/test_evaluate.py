@@ -32,6 +32,7 @@ def test_evaluate_many_equals_each_policy_alone():
     for b in both:  # every episode has exactly one outcome
         assert sum(b["outcome"].values()) == pytest.approx(1.0)
         assert set(b["outcome"]) == {"reached", "left_side", "behind", "bad_state", "time_limit"}
+        assert b["flipped_rate"] == 0.0 and b["flipped"].shape == (n,)  # 0.3 s from rest: upright
     # The two policies really differ (else the slicing could be wrong unnoticed).
     assert np.abs(both[0]["mean_params_ground"] - both[1]["mean_params_ground"]).max() > 1e-2
     np.testing.assert_allclose(both[1]["mean_params_ground"], cpg.PAPER_GROUND, rtol=1e-5, atol=1e-6)

@@ -283,7 +283,8 @@ def evaluate_many(cfg: Config, env: SalamanderEnv, policies, n_episodes: int):
         p = cpg.from_action(a)
         nxt = env.step_batch(s, a)
         out = {"alive": alive, "reached": (nxt.info["reached"] > 0) & alive, "params": p,
-               "mud": s.obs[:, 1] > 0.5, "xy": nxt.obs[:, 3:5], "bad": (nxt.info["bad_state"] > 0) & alive}
+               "mud": s.obs[:, 1] > 0.5, "xy": nxt.obs[:, 3:5], "bad": (nxt.info["bad_state"] > 0) & alive,
+               "flipped": (jax.vmap(env.uprightness)(nxt.pipeline_state) < 0.0) & alive}
         return (nxt, alive & ~(nxt.done > 0)), out
 
     @jax.jit
@@ -321,6 +322,7 @@ def _episode_results(cfg: Config, env: SalamanderEnv, o, y0):
     # Each episode's last step: where it reached the target, left the course, or ran out of time
     # (envs keep stepping after `done` in this scan; those steps are masked out).
     last = alive.sum(axis=0) - 1
+    flipped = o["flipped"].any(axis=0)
     bad = o["bad"].any(axis=0)  # the physics exploded: the env was reset in place, so its last xy is the
     last = np.where(bad, last - 1, last)  # start; such an episode ends where it was one step before
     end_xy = np.where((last >= 0)[:, None], xy[np.maximum(last, 0), np.arange(n_episodes)],
@@ -334,6 +336,10 @@ def _episode_results(cfg: Config, env: SalamanderEnv, o, y0):
         "outcome": {"reached": float(reached.mean()), "left_side": float(left.mean()),
                     "behind": float(behind.mean()), "bad_state": float(bad.mean()),
                     "time_limit": float((~reached & ~left & ~behind & ~bad).mean())},
+        # Turned upside down (a girdle's up vector below the horizontal) at some step of the episode;
+        # not an outcome of its own (a flipped robot may still reach the target or leave the course).
+        "flipped_rate": float(flipped.mean()),
+        "flipped": flipped,
         "progress": end_xy[:, 1] - y0,
         "time_to_target": np.where(reached, first * env.dt, np.nan),
         "mean_params_ground": mean_params(~mud),
