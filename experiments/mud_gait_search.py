@@ -15,6 +15,12 @@ whole episodes (`ddpg.train.evaluate`), batched. Writes <out>/mud_gait_search.js
 --sensitivity DELTA instead moves one parameter at a time by -DELTA and +DELTA (normalized units)
 from PAPER_GROUND in the mud and runs each of those 52 gaits (and PAPER_GROUND) R times: which
 single directions help in this mud. Writes <out>/mud_sensitivity.json and .png.
+
+--drives D1,D2,... instead runs PAPER_GROUND alone and PAPER_GROUND with only the drive changed
+to each Di in the mud, --repeats R episodes each from the same R starts (paired, one batch), and
+reports every outcome (reached, left sideways, behind, exploded, time limit) and the fraction of
+episodes in which the robot turned upside down: how far a drive-only adaptation can go on this
+course, and what it loses the rest to. Writes <out>/mud_drives.json and .png.
 """
 
 from __future__ import annotations
@@ -39,6 +45,8 @@ def main(argv=None) -> int:
     ap.add_argument("--spread", type=float, default=0.35, help="noise half-width, normalized action units")
     ap.add_argument("--sensitivity", type=float, default=None, metavar="DELTA",
                     help="one-parameter-at-a-time mode: move each parameter by -+DELTA (normalized)")
+    ap.add_argument("--drives", default=None, metavar="D1,D2,...",
+                    help="mud-drive mode: PAPER_GROUND with only the drive changed in mud, full outcomes")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="results/mud_gait_search")
     ap.add_argument("overrides", nargs="*")
@@ -74,6 +82,8 @@ def main(argv=None) -> int:
 
     if args.sensitivity is not None:
         return _sensitivity(args, cfg, run, a_ground)
+    if args.drives is not None:
+        return _drives(args, cfg, env, a_ground)
     t0 = time.time()
     reached, progress, _ = run(cand, cfg.seed)
     score = progress + 10.0 * reached  # reached first, then progress
@@ -169,6 +179,69 @@ def _sensitivity(args, cfg, run, a_ground) -> int:
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "mud_sensitivity.png", dpi=110)
+    return 0
+
+
+def _drives(args, cfg, env, a_ground) -> int:
+    import jax.numpy as jnp
+
+    from salamander_mjx import cpg
+    from salamander_mjx.ddpg import train as T
+
+    try:
+        drives = [float(x) for x in args.drives.split(",")]
+    except ValueError:
+        drives = []
+    lo, hi = cpg.PARAM_LOW[cpg.PARAM_NAMES.index("drive")], cpg.PARAM_HIGH[cpg.PARAM_NAMES.index("drive")]
+    if not drives or any(not lo <= d <= hi for d in drives):
+        print(f"--drives={args.drives!r}: allowed: comma-separated drives in [{lo:g}, {hi:g}]", file=sys.stderr)
+        return 2
+    g = jnp.asarray(a_ground)
+    policies, names = [lambda o: jnp.broadcast_to(g, (o.shape[0], 26))], ["PAPER_GROUND"]
+    for d in drives:
+        p = np.array(cpg.PAPER_GROUND, np.float32)
+        p[cpg.PARAM_NAMES.index("drive")] = d
+        m = jnp.asarray(cpg.to_action(p))
+        policies.append(lambda o, m=m: jnp.where(o[:, 1:2] > 0.5, m, g))
+        names.append(f"mud drive {d:g}")
+    t0 = time.time()
+    results = T.evaluate_many(cfg, env, policies, args.repeats)
+    wall = time.time() - t0
+    rows = [{"gait": n, "mud_drive": (None if i == 0 else drives[i - 1]), "success_rate": r["success_rate"],
+             "mean_progress_m": float(np.mean(r["progress"])), "outcome": r["outcome"], "flipped_rate": r["flipped_rate"],
+             "reached_if_flipped": (float(r["reached"][r["flipped"]].mean()) if r["flipped"].any() else None)}
+            for i, (n, r) in enumerate(zip(names, results))]
+    res = {"episodes": args.repeats, "seed": cfg.seed, "wall_time_s": wall, "gaits": rows}
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "mud_drives.json").write_text(json.dumps(res, indent=1))
+    print(f"{args.repeats} paired starts each (seed {cfg.seed}); PAPER_GROUND on ground:")
+    for r in rows:
+        o = r["outcome"]
+        print(f"  {r['gait']:16s} reached {o['reached']:.2f}  left {o['left_side']:.2f}  behind {o['behind']:.2f}  "
+              f"exploded {o['bad_state']:.2f}  time {o['time_limit']:.2f}  upside down {r['flipped_rate']:.2f}")
+    print(f"wall {wall:.0f} s; wrote {out}/mud_drives.json")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    keys = ["reached", "left_side", "behind", "bad_state", "time_limit"]
+    colors = ["tab:green", "tab:orange", "tab:purple", "tab:red", "tab:gray"]
+    bottom = np.zeros(len(rows))
+    for k, c in zip(keys, colors):
+        v = np.array([r["outcome"][k] for r in rows])
+        ax.bar(range(len(rows)), v, bottom=bottom, color=c, label=k)
+        bottom += v
+    ax.plot(range(len(rows)), [r["flipped_rate"] for r in rows], "kD", label="upside down (any time)")
+    ax.set_xticks(range(len(rows)), [r["gait"] for r in rows], rotation=20, ha="right")
+    ax.set_ylabel(f"fraction of {args.repeats} episodes")
+    ax.set_ylim(0, 1)
+    ax.set_title("PAPER_GROUND on ground, only the drive changed in mud: outcomes")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    fig.savefig(out / "mud_drives.png", dpi=110)
     return 0
 
 
