@@ -137,6 +137,8 @@ class DDPGConfig:
     anchor_ground_factor: float = _f(1.0, "the anchor weight on firm-ground states is anchor_weight x this (the "
                                      "pre-training's labels are the firm-ground gait; 1: the same pull everywhere)",
                                      0.0, 1e3)
+    smooth_weight: float = _f(0.0, "weight lambda_T of the actor's temporal smoothness, lambda_T * sum_i (mu_i(s) - "
+                              "mu_i(s'))^2 over replayed transitions (CAPS; 0: off)", 0.0, 1e3)
     critics: int = _f(1, "critics: 1 (DDPG) or 2 (a pair; TD targets use the smaller target Q, clipped "
                       "double-Q as in TD3)", choices=(1, 2))
     n_step: int = _f(1, "steps summed into each replayed transition's return (1: the one-step target of eq. 9; "

@@ -245,6 +245,35 @@ def test_anchor_weight_by_terrain():
     np.testing.assert_allclose(np.asarray(learner.anchor_weights(obs, hp)), [0.0] * 8 + [1.0] * 8)
 
 
+def test_temporal_smoothness_term_by_hand_and_it_pulls_consecutive_actions_together():
+    """smooth_weight lambda_T adds lambda_T * mean sum (mu(s) - mu(s'))^2 to the actor loss; with a
+    flat critic Adam shrinks the gap between consecutive actions; 0 (the default) leaves the loss
+    and the update as they were."""
+    key = jax.random.PRNGKey(13)
+    st = learner.init(key, 7, 26, hidden=(16,))
+    k1, k2 = jax.random.split(key)
+    obs, nxt = jax.random.normal(k1, (32, 7)), jax.random.normal(k2, (32, 7))
+    flat = [{"w": jnp.zeros((33, 1)), "b": jnp.zeros(1)}]
+    gap = lambda p: float(jnp.mean(jnp.sum((networks.actor_apply(p, obs) - networks.actor_apply(p, nxt)) ** 2, -1)))  # noqa: E731
+    wild = jax.tree.map(lambda x: 10.0 * x, st.actor)  # outputs that differ a lot between states
+    np.testing.assert_allclose(float(losses.actor_loss(wild, flat, obs, None, 0.0, nxt, 3.0)), 3.0 * gap(wild), rtol=1e-5)
+    assert gap(wild) > 0.1
+    p, opt = wild, optim.adam_init(wild)
+    for _ in range(50):
+        g = jax.grad(losses.actor_loss)(p, flat, obs, None, 0.0, nxt, 3.0)
+        p, opt = optim.adam_update(g, opt, p, 3e-3)
+    assert gap(p) < 0.3 * gap(wild)
+    b = replay.Transition(obs, jnp.zeros((32, 26)), jnp.zeros(32), nxt, jnp.zeros(32), jnp.ones(32))
+    plain, _ = learner.update(st, b, learner.Hyperparams(anchor_weight=0.1), True)
+    # a traced weight of 0 computes the term and adds nothing
+    off, _ = jax.jit(learner.update, static_argnums=3)(st, b, learner.Hyperparams(anchor_weight=0.1,
+                                                                                   smooth_weight=jnp.float32(0.0)), True)
+    on, _ = learner.update(st, b, learner.Hyperparams(anchor_weight=0.1, smooth_weight=1.0), True)
+    for x, y in zip(jax.tree.leaves(plain.actor), jax.tree.leaves(off.actor)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=0, atol=1e-6)
+    assert max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(jax.tree.leaves(plain.actor), jax.tree.leaves(on.actor))) > 0
+
+
 def test_ou_noise_mean_reverts_to_mu():
     x = jnp.zeros((2000, 1))
     key = jax.random.PRNGKey(9)

@@ -30,6 +30,7 @@ class Hyperparams(NamedTuple):
     tau: float = 1e-3
     anchor_weight: float = 0.0
     anchor_ground_factor: float = 1.0  # anchor weight x this on states whose obs[GROUND_OBS] is 1
+    smooth_weight: float = 0.0  # CAPS temporal smoothness of the actor (losses.actor_loss); 0: off
 
 
 GROUND_OBS = 0  # the env's observation starts with its terrain one-hot, ground first (env.py `_obs`)
@@ -92,8 +93,10 @@ def update(state: DDPGState, batch: Transition, hp: Hyperparams, train_actor=Tru
     critic, critic_opt = optim.adam_update(c_grad, state.critic_opt, state.critic, hp.critic_lr)
 
     def actor_step(_):
+        smooth = not (isinstance(hp.smooth_weight, (int, float)) and hp.smooth_weight == 0.0)
         a_loss, a_grad = jax.value_and_grad(losses.actor_loss)(state.actor, critic, batch.obs, state.anchor,
-                                                               anchor_weights(batch.obs, hp))
+                                                               anchor_weights(batch.obs, hp),
+                                                               batch.next_obs if smooth else None, hp.smooth_weight)
         actor, actor_opt = optim.adam_update(a_grad, state.actor_opt, state.actor, hp.actor_lr)
         return actor, actor_opt, optim.soft_update(state.target_actor, actor, hp.tau), a_loss
 

@@ -31,7 +31,7 @@ def critic_loss_and_values(critic, batch: Transition, y):
     return jnp.sum(jnp.mean((y - q) ** 2, axis=-1)), q
 
 
-def actor_loss(actor, critic, obs, anchor=None, anchor_weight=0.0) -> jnp.ndarray:
+def actor_loss(actor, critic, obs, anchor=None, anchor_weight=0.0, next_obs=None, smooth_weight=0.0) -> jnp.ndarray:
     """-mean Q(s, mu(s)): its gradient is the deterministic policy gradient of eq. (5).
 
     With an `anchor` actor (the frozen pre-trained one) and anchor_weight lambda > 0, adds
@@ -39,9 +39,16 @@ def actor_loss(actor, critic, obs, anchor=None, anchor_weight=0.0) -> jnp.ndarra
     critic's gradient must outweigh (as in TD3+BC), so action dimensions about which the critic
     knows nothing do not drift under Adam's scale-free steps. lambda = 0 is plain DDPG.
     anchor_weight: a scalar, or one weight per state [batch] (a state-dependent prior, e.g. a
-    stronger pull on the states the pre-training was labelled on)."""
+    stronger pull on the states the pre-training was labelled on).
+
+    With `next_obs` (the replayed s') and smooth_weight lambda_T > 0, adds the temporal smoothness
+    term of CAPS (Mysore et al. 2021), lambda_T * mean_s sum_i (mu_i(s) - mu_i(s'))^2: the actions
+    of consecutive states are pulled together (both ends carry the gradient), so the policy does not
+    switch gait from one control step to the next on small changes of the state."""
     a = networks.actor_apply(actor, obs)
     loss = -jnp.mean(networks.critic_apply(critic, obs, a))
+    if next_obs is not None:
+        loss = loss + smooth_weight * jnp.mean(jnp.sum((a - networks.actor_apply(actor, next_obs)) ** 2, axis=-1))
     if anchor is None:
         return loss
     a0 = networks.actor_apply(anchor, obs)

@@ -42,7 +42,8 @@ class TrainState(NamedTuple):
 
 def hyperparams(cfg: Config) -> learner.Hyperparams:
     d = cfg.ddpg
-    return learner.Hyperparams(d.actor_lr, d.critic_lr, d.gamma, d.tau, d.anchor_weight, d.anchor_ground_factor)
+    return learner.Hyperparams(d.actor_lr, d.critic_lr, d.gamma, d.tau, d.anchor_weight, d.anchor_ground_factor,
+                               d.smooth_weight)
 
 
 def noise_params(cfg: Config):
