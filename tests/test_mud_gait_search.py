@@ -9,11 +9,17 @@ import pytest
 
 from tests.test_train_cli import ROOT
 
+TINY = ["sim.ctrl_dt=0.02", "task.episode_length_s=0.2"]
+
+
+def _search(*args):
+    """Run the CLI with `args` on one CPU device; the completed process."""
+    return subprocess.run([sys.executable, "-m", "experiments.mud_gait_search", *args], capture_output=True, text=True,
+                          timeout=600, cwd=ROOT, env={**os.environ, "SALAMANDER_CPU_DEVICES": "1"})
+
 
 def test_tiny_search_writes_results(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "experiments.mud_gait_search", "--candidates", "4", "--top", "2",
-                        "--repeats", "2", "--out", str(tmp_path), "sim.ctrl_dt=0.02", "task.episode_length_s=0.2"],
-                       capture_output=True, text=True, timeout=600, cwd=ROOT, env={**os.environ, "SALAMANDER_CPU_DEVICES": "1"})
+    p = _search("--candidates", "4", "--top", "2", "--repeats", "2", "--out", str(tmp_path), *TINY)
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads((tmp_path / "mud_gait_search.json").read_text())
     assert len(res["top"]) == 2 and res["stage1_candidates"] == 4
@@ -24,9 +30,7 @@ def test_tiny_search_writes_results(tmp_path):
 
 
 def test_sensitivity_mode_writes_52_directions(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "experiments.mud_gait_search", "--sensitivity", "0.3", "--repeats", "1",
-                        "--out", str(tmp_path), "sim.ctrl_dt=0.02", "task.episode_length_s=0.2"],
-                       capture_output=True, text=True, timeout=600, cwd=ROOT, env={**os.environ, "SALAMANDER_CPU_DEVICES": "1"})
+    p = _search("--sensitivity", "0.3", "--repeats", "1", "--out", str(tmp_path), *TINY)
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads((tmp_path / "mud_sensitivity.json").read_text())
     assert len(res["params"]) == 26 and set(res["params"]["drive"]) == {"minus", "plus"}
@@ -34,15 +38,12 @@ def test_sensitivity_mode_writes_52_directions(tmp_path):
 
 
 def test_drives_mode_reports_every_outcome_and_refuses_bad_drives(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "experiments.mud_gait_search", "--drives", "3.3,3.6", "--repeats", "2",
-                        "--out", str(tmp_path), "sim.ctrl_dt=0.02", "task.episode_length_s=0.2"],
-                       capture_output=True, text=True, timeout=600, cwd=ROOT, env={**os.environ, "SALAMANDER_CPU_DEVICES": "1"})
+    p = _search("--drives", "3.3,3.6", "--repeats", "2", "--out", str(tmp_path), *TINY)
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads((tmp_path / "mud_drives.json").read_text())
     assert [g["mud_drive"] for g in res["gaits"]] == [None, 3.3, 3.6]
     for g in res["gaits"]:
         assert sum(g["outcome"].values()) == pytest.approx(1.0) and 0.0 <= g["flipped_rate"] <= 1.0
     assert (tmp_path / "mud_drives.png").stat().st_size > 1000
-    bad = subprocess.run([sys.executable, "-m", "experiments.mud_gait_search", "--drives", "3.3,99"],
-                         capture_output=True, text=True, timeout=600, cwd=ROOT)
+    bad = _search("--drives", "3.3,99")
     assert bad.returncode == 2 and "--drives='3.3,99'" in bad.stderr and "allowed" in bad.stderr
