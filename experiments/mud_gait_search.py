@@ -192,7 +192,7 @@ def _drives(args, cfg, env, a_ground) -> int:
         drives = [float(x) for x in args.drives.split(",")]
     except ValueError:
         drives = []
-    lo, hi = cpg.PARAM_LOW[cpg.PARAM_NAMES.index("drive")], cpg.PARAM_HIGH[cpg.PARAM_NAMES.index("drive")]
+    lo, hi = cpg.PARAM_LOW[T.DRIVE], cpg.PARAM_HIGH[T.DRIVE]
     if not drives or any(not lo <= d <= hi for d in drives):
         print(f"--drives={args.drives!r}: allowed: comma-separated drives in [{lo:g}, {hi:g}]", file=sys.stderr)
         return 2
@@ -200,7 +200,7 @@ def _drives(args, cfg, env, a_ground) -> int:
     policies, names = [lambda o: jnp.broadcast_to(g, (o.shape[0], 26))], ["PAPER_GROUND"]
     for d in drives:
         p = np.array(cpg.PAPER_GROUND, np.float32)
-        p[cpg.PARAM_NAMES.index("drive")] = d
+        p[T.DRIVE] = d
         m = jnp.asarray(cpg.to_action(p))
         policies.append(lambda o, m=m: jnp.where(o[:, 1:2] > 0.5, m, g))
         names.append(f"mud drive {d:g}")
