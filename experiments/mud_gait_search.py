@@ -1,12 +1,13 @@
 """Is the course solvable by switching gait in mud? A random search over fixed mud gaits.
 
     python -m experiments.mud_gait_search [--config NAME] [--candidates N] [--top K] [--repeats R]
-        [--spread S] [--out DIR] [key=value ...]
+        [--spread S] [--centre-drive D] [--out DIR] [key=value ...]
     python -m experiments.mud_gait_search --sensitivity DELTA [--repeats R] [--out DIR] [key=value ...]
 
 Every candidate walks the Table 1 ground gait on firm ground and one fixed mud gait in the mud
 (`controller.by_terrain`): PAPER_GROUND plus uniform noise of +-S in normalized action units on
-every parameter. Stage 1 runs each candidate once from the start line (random CPG phases from
+every parameter (--centre-drive D: around PAPER_GROUND with its drive set to D, e.g. the best
+drive-only mud gait of --drives, so the search asks what the other 25 parameters add). Stage 1 runs each candidate once from the start line (random CPG phases from
 the config); stage 2 re-runs the K best R times each with fresh phases and reports their success
 rates next to PAPER_GROUND alone and the Table 1 switch (PAPER_GROUND -> PAPER_MUD). An upper
 reference for what a policy that only switches gait on the terrain flag can reach; all runs are
@@ -43,6 +44,8 @@ def main(argv=None) -> int:
     ap.add_argument("--top", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=16)
     ap.add_argument("--spread", type=float, default=0.35, help="noise half-width, normalized action units")
+    ap.add_argument("--centre-drive", type=float, default=None, metavar="D",
+                    help="random search around PAPER_GROUND with this drive (default: PAPER_GROUND itself)")
     ap.add_argument("--sensitivity", type=float, default=None, metavar="DELTA",
                     help="one-parameter-at-a-time mode: move each parameter by -+DELTA (normalized)")
     ap.add_argument("--drives", default=None, metavar="D1,D2,...",
@@ -66,7 +69,16 @@ def main(argv=None) -> int:
     env = sm.make_env(cfg)
     a_ground = np.asarray(cpg.to_action(cpg.PAPER_GROUND))
     rng = np.random.default_rng(args.seed)
-    cand = np.clip(a_ground + rng.uniform(-args.spread, args.spread, (args.candidates, 26)), -1, 1).astype(np.float32)
+    centre = a_ground
+    if args.centre_drive is not None:
+        lo, hi = cpg.PARAM_LOW[T.DRIVE], cpg.PARAM_HIGH[T.DRIVE]
+        if not lo <= args.centre_drive <= hi:
+            print(f"--centre-drive={args.centre_drive:g}: allowed: a drive in [{lo:g}, {hi:g}]", file=sys.stderr)
+            return 2
+        p = np.array(cpg.PAPER_GROUND, np.float32)
+        p[T.DRIVE] = args.centre_drive
+        centre = np.asarray(cpg.to_action(p))
+    cand = np.clip(centre + rng.uniform(-args.spread, args.spread, (args.candidates, 26)), -1, 1).astype(np.float32)
 
     def run(mud_actions, seed):
         """One episode per row of mud_actions [n, 26] (PAPER_GROUND on ground)."""
@@ -90,13 +102,15 @@ def main(argv=None) -> int:
     top = np.argsort(-score)[: args.top]
     rows = np.concatenate([np.repeat(cand[top], args.repeats, 0),
                            np.repeat(a_ground[None], args.repeats, 0),
+                           np.repeat(centre[None], args.repeats, 0),
                            np.repeat(np.asarray(cpg.to_action(cpg.PAPER_MUD))[None], args.repeats, 0)])
     r2, p2, t2 = run(rows, cfg.seed + 1)
     wall = time.time() - t0
     K, R = args.top, args.repeats
     res = {"stage1_success_rate": float(reached.mean()), "stage1_candidates": args.candidates,
            "top": [], "paper_ground_success": float(r2[K * R:K * R + R].mean()),
-           "paper_switch_success": float(r2[K * R + R:].mean()), "repeats": R, "wall_time_s": wall}
+           "centre_success": float(r2[K * R + R:K * R + 2 * R].mean()), "centre_drive": args.centre_drive,
+           "paper_switch_success": float(r2[K * R + 2 * R:].mean()), "repeats": R, "wall_time_s": wall}
     for k in range(K):
         sl = slice(k * R, (k + 1) * R)
         res["top"].append({"success_rate": float(r2[sl].mean()), "mean_progress_m": float(p2[sl].mean()),
@@ -107,7 +121,7 @@ def main(argv=None) -> int:
     (out / "mud_gait_search.json").write_text(json.dumps(res, indent=1))
     print(f"stage 1: {args.candidates} mud gaits once each: {reached.mean():.2f} reach the target")
     print(f"stage 2 ({R} fresh starts each): PAPER_GROUND {res['paper_ground_success']:.2f}, "
-          f"Table 1 switch {res['paper_switch_success']:.2f}")
+          f"search centre {res['centre_success']:.2f}, Table 1 switch {res['paper_switch_success']:.2f}")
     for k, t in enumerate(res["top"]):
         p = dict(zip(cpg.PARAM_NAMES, t["mud_params"]))
         print(f"  top {k + 1}: success {t['success_rate']:.2f}, progress {t['mean_progress_m']:.2f} m; mud drive "
@@ -119,9 +133,11 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    labels = [f"top {k + 1}" for k in range(K)] + ["PAPER_GROUND", "Table 1 switch"]
-    vals = [t["success_rate"] for t in res["top"]] + [res["paper_ground_success"], res["paper_switch_success"]]
-    ax.bar(labels, vals, color=["tab:blue"] * K + ["k", "saddlebrown"])
+    centre_name = "centre" if args.centre_drive is None else f"centre (drive {args.centre_drive:g})"
+    labels = [f"top {k + 1}" for k in range(K)] + ["PAPER_GROUND", centre_name, "Table 1 switch"]
+    vals = [t["success_rate"] for t in res["top"]] + [res["paper_ground_success"], res["centre_success"],
+                                                     res["paper_switch_success"]]
+    ax.bar(labels, vals, color=["tab:blue"] * K + ["k", "grey", "saddlebrown"])
     ax.set_ylabel(f"success rate ({R} random starts)")
     ax.set_ylim(0, 1)
     ax.set_title("fixed mud gaits (PAPER_GROUND on ground): reach 4 m in time")

@@ -148,6 +148,11 @@ class DDPGConfig:
     policy_delay: int = _f(1, "after the warm-up, the actor and its target learn on every policy_delay-th update only "
                            "(1: every update, DDPG; 2: TD3's delayed policy updates, the target critic then moves with them too); "
                            "the critic learns on all", 1, 1 << 20)
+    critic_state: str = _f("observation", "what the critic sees besides the action: observation (the actor's 7-d "
+                           "state, DDPG as in the paper) or privileged (asymmetric actor-critic: the 7-d state and "
+                           "SalamanderEnv.CRITIC_FEATURES, i.e. orientation, height, limb lag, CPG amplitudes and time "
+                           "left, which the returns depend on and the paper's state hides; the actor still sees 7)",
+                           choices=("observation", "privileged"))
     noise_mu: float = _f(0.3, "OU noise mean on the drive (eq. 12) [drive units]", -10.0, 10.0)
     noise_beta: float = _f(0.5, "OU mean-reversion rate on the drive [1/s]", 0.0, 100.0)
     noise_sigma: float = _f(0.1, "OU volatility on the drive [drive units / sqrt(s)]", 0.0, 10.0)

@@ -31,6 +31,9 @@ from salamander_mjx import cpg, robot, terrain
 from salamander_mjx.config import Config, load_config
 
 OBS_SIZE = 7
+CRITIC_FEATURES = ("up_shoulder", "up_hip", "girdle_height", "limb_lag", "body_amplitude", "limb_amplitude",
+                   "time_left")
+"""What `SalamanderEnv.critic_features` returns, in order (ddpg.critic_state=privileged)."""
 
 
 def task_reward(kind: str, xy: jax.Array, prev_xy: jax.Array, dt: float) -> jax.Array:
@@ -264,6 +267,23 @@ class SalamanderEnv(Env):
         side, < 0 upside down). Not part of the 7-d observation (the paper's state has no
         orientation); evaluation reports the episodes in which it went below 0."""
         return jnp.min(data.xmat[self.idx.girdle_bodies, 2, 2])
+
+    def critic_features(self, state: State) -> jax.Array:
+        """Privileged state for an asymmetric critic [len(CRITIC_FEATURES)] = [7] (one env):
+        the z components of the shoulder and hip girdles' up vectors (1 upright, < 0 upside down),
+        the girdles' mean height [m], the limbs' mean phase lag |wrap(g theta - q)| / pi (0: the
+        limbs follow their oscillators, 1: half a turn behind, i.e. stalled), the mean body and
+        limb oscillator amplitudes r [rad] (whether a gait has settled; limbs silent above their
+        saturation drive) and the fraction of the episode left (1 at reset, 0 at the time limit).
+        None of it is in the paper's 7-d observation; the returns depend on all of it."""
+        data, cs = state.pipeline_state, state.info["cpg"]
+        g = self.idx.girdle_bodies
+        q_limb = data.qpos[self.idx.limb_qpos]
+        lag = jnp.mean(jnp.abs(cpg.wrap_angle(cpg.limb_phase(cs, self.cfg.cpg.limb_gain) - q_limb))) / jnp.pi
+        left = 1.0 - state.info["steps"].astype(jnp.float32) * self.ctrl_dt / self.cfg.task.episode_length_s
+        f = [data.xmat[g[0], 2, 2], data.xmat[g[1], 2, 2], jnp.mean(data.xpos[g, 2]), lag,
+             jnp.mean(cs.amplitude[: cpg.N_BODY_OSC]), jnp.mean(cs.amplitude[cpg.N_BODY_OSC:]), left]
+        return jnp.stack(f).astype(jnp.float32)
 
     def _girdle_xy(self, data) -> jax.Array:
         g = self.idx.girdle_bodies

@@ -140,6 +140,35 @@ def test_uprightness_is_one_at_rest_and_minus_one_upside_down(small_env):
         assert float(small_env.uprightness(d)) == pytest.approx(want, abs=1e-5)
 
 
+def test_critic_features_at_reset_after_walking_and_upside_down(small_env):
+    """SalamanderEnv.critic_features: upright, at standing height, oscillators at rest and the whole
+    episode left at reset; after k control steps of the Table 1 gait the time left is 1 - k dt / T
+    and the oscillators have grown; rolled 180 deg both girdles' up components are -1."""
+    env = small_env
+    names = sm.env.CRITIC_FEATURES
+    s = env.reset(jax.random.PRNGKey(0))
+    f = dict(zip(names, np.asarray(env.critic_features(s))))
+    assert len(names) == 7 and f["up_shoulder"] == pytest.approx(1.0) and f["up_hip"] == pytest.approx(1.0)
+    np.testing.assert_allclose(f["girdle_height"], np.asarray(s.pipeline_state.xpos[env.idx.girdle_bodies, 2]).mean(),
+                               rtol=1e-6)
+    assert 0.05 < f["girdle_height"] < 0.3
+    assert f["body_amplitude"] == 0.0 and f["limb_amplitude"] == 0.0 and f["time_left"] == 1.0
+    assert 0.0 <= f["limb_lag"] <= 1.0
+    step = jax.jit(env.step)
+    a = sm.cpg.to_action(sm.cpg.PAPER_GROUND)
+    k = 3
+    for _ in range(k):
+        s = step(s, a)
+    f = dict(zip(names, np.asarray(env.critic_features(s))))
+    assert f["time_left"] == pytest.approx(1.0 - k * env.ctrl_dt / env.cfg.task.episode_length_s, abs=1e-6)
+    assert f["body_amplitude"] > 0.01 and f["limb_amplitude"] > 0.01 and 0.0 <= f["limb_lag"] <= 1.0
+    q0 = env.idx.root_qpos + 3
+    qpos = s.pipeline_state.qpos.at[q0:q0 + 4].set(jnp.asarray([0.0, 0.0, 1.0, 0.0], jnp.float32))
+    flipped = s.replace(pipeline_state=jax.jit(mjx.kinematics)(env.mjx_model, s.pipeline_state.replace(qpos=qpos)))
+    f = dict(zip(names, np.asarray(env.critic_features(flipped))))
+    assert f["up_shoulder"] == pytest.approx(-1.0, abs=1e-4) and f["up_hip"] == pytest.approx(-1.0, abs=1e-4)
+
+
 def test_unknown_reward_kind_is_refused():
     with pytest.raises(sm.config.ConfigError, match="task.reward"):
         sm.load_config("default", ["task.reward=speed"])

@@ -48,3 +48,28 @@ def test_training_starts_spread_along_the_course_when_asked():
     assert np.ptp(line) == 0.0
     d = y - line[0]
     assert d.min() >= 0.0 and d.max() < 3.0 and np.ptp(d) > 1.0
+
+
+def test_privileged_critic_sees_the_features_and_the_actor_only_the_state():
+    """ddpg.critic_state=privileged: the replay holds [7-d obs, CRITIC_FEATURES] per transition,
+    the critic's input is 14 + 26, the actor's stays 7 and reads the first 7 of a replayed state."""
+    from salamander_mjx.env import CRITIC_FEATURES
+
+    over = ["train.num_envs=16", "ddpg.replay_capacity=64", "ddpg.warmup_steps=1", "ddpg.batch_size=8"]
+    cfg = sm.load_config("smoke", over + ["ddpg.critic_state=privileged"])
+    fns = T.make_train(cfg)
+    ts = fns.init(jax.random.PRNGKey(0))
+    k = 7 + len(CRITIC_FEATURES)
+    assert ts.ddpg.critic[0]["w"].shape[0] == k + 26 and ts.ddpg.actor[0]["w"].shape[0] == 7
+    ts, stats = jax.jit(fns.chunk)(ts)
+    n = int(ts.replay.size)
+    obs = np.asarray(ts.replay.data.obs[:n])
+    assert obs.shape[1] == k and np.isfinite(obs).all() and np.isfinite(np.asarray(stats["critic_loss"])).all()
+    left = obs[:, 7 + CRITIC_FEATURES.index("time_left")]
+    assert 0.0 <= left.min() and left.max() == 1.0  # the first transitions start at reset
+    up = obs[:, 7 + CRITIC_FEATURES.index("up_shoulder")]
+    assert np.abs(up).max() <= 1.0 + 1e-5
+    a = networks.actor_apply(ts.ddpg.actor, jnp.asarray(obs))
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(networks.actor_apply(ts.ddpg.actor, jnp.asarray(obs[:, :7]))))
+    plain = T.make_train(sm.load_config("smoke", over)).init(jax.random.PRNGKey(0))
+    assert plain.replay.data.obs.shape[1] == 7 and plain.ddpg.critic[0]["w"].shape[0] == 7 + 26

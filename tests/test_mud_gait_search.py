@@ -7,6 +7,8 @@ import sys
 
 import pytest
 
+from salamander_mjx import cpg
+
 from tests.test_train_cli import ROOT
 
 TINY = ["sim.ctrl_dt=0.02", "task.episode_length_s=0.2"]
@@ -27,6 +29,19 @@ def test_tiny_search_writes_results(tmp_path):
         assert 0.0 <= r <= 1.0
     assert len(res["top"][0]["mud_params"]) == 26
     assert (tmp_path / "mud_gait_search.png").stat().st_size > 1000
+
+
+def test_centre_drive_moves_the_search_and_is_checked(tmp_path):
+    p = _search("--centre-drive", "3.6", "--spread", "0.01", "--candidates", "2", "--top", "1", "--repeats", "1",
+                "--out", str(tmp_path), *TINY)
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = json.loads((tmp_path / "mud_gait_search.json").read_text())
+    assert res["centre_drive"] == 3.6 and 0.0 <= res["centre_success"] <= 1.0
+    params = dict(zip(cpg.PARAM_NAMES, res["top"][0]["mud_params"]))
+    assert abs(params["drive"] - 3.6) < 0.05  # spread 0.01 normalized around drive 3.6, not 3.01
+    assert abs(params["rho"] - cpg.PAPER_GROUND[cpg.PARAM_NAMES.index("rho")]) < 1.0
+    bad = _search("--centre-drive", "99")
+    assert bad.returncode == 2 and "--centre-drive=99" in bad.stderr and "allowed" in bad.stderr
 
 
 def test_sensitivity_mode_writes_52_directions(tmp_path):

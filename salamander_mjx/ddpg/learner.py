@@ -48,12 +48,13 @@ def anchor_weights(obs: jnp.ndarray, hp: Hyperparams):
 
 
 def init(key: jax.Array, obs_size: int, action_size: int, hidden=networks.HIDDEN, actor=None,
-         n_critics: int = 1) -> DDPGState:
+         n_critics: int = 1, critic_obs_size: int | None = None) -> DDPGState:
     """Fresh networks (or the given actor, e.g. from supervised pre-training); targets are copies.
-    n_critics 2: a critic pair for clipped double-Q targets (TD3); 1 is DDPG."""
+    n_critics 2: a critic pair for clipped double-Q targets (TD3); 1 is DDPG. critic_obs_size:
+    the critic's state size when it sees more than the actor (asymmetric; default obs_size)."""
     ka, kc = jax.random.split(key)
     actor = networks.actor_init(ka, obs_size, action_size, hidden) if actor is None else actor
-    critic = networks.critic_init(kc, obs_size, action_size, hidden, n_critics)
+    critic = networks.critic_init(kc, critic_obs_size or obs_size, action_size, hidden, n_critics)
     copy = lambda t: jax.tree.map(jnp.array, t)  # noqa: E731
     return DDPGState(actor, critic, copy(actor), copy(critic), optim.adam_init(actor), optim.adam_init(critic),
                      copy(actor))

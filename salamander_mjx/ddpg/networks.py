@@ -4,7 +4,8 @@ Parameters are plain pytrees: a list of {"w": [in, out], "b": [out]} per layer.
 Actor: state [.., 7] -> action [.., 26] in [-1, 1]. The paper uses tanh output heads for the
 angle-scaling parameters (the eps_k) and sigmoid heads for the rest; a sigmoid head s in (0, 1)
 is mapped onto the env's normalized action by 2 s - 1, so both kinds land in (-1, 1).
-Critic: (state [.., 7], action [.., 26]) -> Q [..], linear output. Optionally a pair of critics
+Critic: (state [.., 7], action [.., 26]) -> Q [..], linear output; with privileged critic
+features (asymmetric actor-critic) its state is [.., 7 + 7] and the actor reads the first 7. Optionally a pair of critics
 (clipped double-Q, as in TD3): their parameters stacked on a leading axis of 2.
 """
 
@@ -45,8 +46,10 @@ def actor_init(key: jax.Array, obs_size: int = 7, action_size: int = 26, hidden=
 
 
 def actor_apply(params: list, obs: jax.Array) -> jax.Array:
-    """Deterministic policy mu(s): [.., obs] -> [.., 26] in (-1, 1)."""
-    z = mlp_apply(params, obs)
+    """Deterministic policy mu(s): [.., obs] -> [.., 26] in (-1, 1). The actor reads the first
+    `in` features of obs, `in` its input size (7): a replayed state with privileged critic
+    features appended (ddpg.critic_state=privileged) gives the actor the same 7-d state."""
+    z = mlp_apply(params, obs[..., : params[0]["w"].shape[-2]])
     heads = jnp.asarray(TANH_HEADS[: z.shape[-1]])
     return jnp.where(heads, jnp.tanh(z), 2.0 * jax.nn.sigmoid(z) - 1.0)
 

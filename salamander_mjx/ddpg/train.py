@@ -19,7 +19,7 @@ import numpy as np
 from salamander_mjx import cpg, parallel
 from salamander_mjx.config import Config
 from salamander_mjx.ddpg import learner, networks, noise, nstep, optim, replay
-from salamander_mjx.env import SalamanderEnv
+from salamander_mjx.env import CRITIC_FEATURES, SalamanderEnv
 from jax.sharding import NamedSharding, PartitionSpec
 
 DRIVE = cpg.PARAM_NAMES.index("drive")
@@ -134,14 +134,21 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
     mu, beta, sigma = noise_params(cfg)
     v_reset = jax.vmap(env.reset)
     v_step = env.step_batch
+    privileged = d.critic_state == "privileged"
+    obs_size = env.observation_size + (len(CRITIC_FEATURES) if privileged else 0)  # what the replay holds
+    v_features = jax.vmap(env.critic_features)
+
+    def critic_obs(state):  # [n, obs_size]: the critic's state (the actor reads its first 7)
+        return jnp.concatenate([state.obs, v_features(state)], axis=-1) if privileged else state.obs
 
     def start_y(key):  # [n] where training episodes start along the course [m]
         return jax.random.uniform(key, (n,), jnp.float32, 0.0, t.reset_y_max)
 
     def init(key: jax.Array, actor=None) -> TrainState:
         k_net, k_env, k_run = jax.random.split(key, 3)
-        ddpg = learner.init(k_net, env.observation_size, env.action_size, actor=actor, n_critics=d.critics)
-        buf = replay.replay_init(d.replay_capacity, env.observation_size, env.action_size)
+        ddpg = learner.init(k_net, env.observation_size, env.action_size, actor=actor, n_critics=d.critics,
+                            critic_obs_size=obs_size)
+        buf = replay.replay_init(d.replay_capacity, obs_size, env.action_size)
         if t.reset_y_max > 0:
             k_env, k_y = jax.random.split(k_env)
             env_state = v_reset(jax.random.split(k_env, n), None, start_y(k_y))
@@ -150,7 +157,7 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
         z = jnp.zeros(n, jnp.float32)
         ts = TrainState(ddpg, buf, env_state, jnp.broadcast_to(mu, (n, 26)).astype(jnp.float32), k_run,
                         jnp.int32(0), jnp.int32(0), z, jnp.full(n, -jnp.inf, jnp.float32),
-                        nstep.window_init(d.n_step, n, env.observation_size, env.action_size))
+                        nstep.window_init(d.n_step, n, obs_size, env.action_size))
         return ts
 
     def one_step(ts: TrainState, _):
@@ -165,11 +172,12 @@ def make_train(cfg: Config, env: SalamanderEnv | None = None) -> TrainFns:
         truncated = nxt.info["truncation"] > 0
         done = nxt.done > 0
         terminated = (done & ~truncated).astype(jnp.float32)
-        tr = replay.Transition(obs, a, nxt.reward, nxt.obs, terminated, jnp.ones_like(terminated))
+        obs_c = critic_obs(s)
+        tr = replay.Transition(obs_c, a, nxt.reward, critic_obs(nxt), terminated, jnp.ones_like(terminated))
         window = nstep.window_push(ts.window, tr, done, ~bad)
         tr_n, ok = nstep.window_transition(window, hp.gamma)
         buf = replay.replay_add(ts.replay, tr_n, valid=ok)
-        q = networks.critic_apply(ts.ddpg.critic, obs, a)
+        q = networks.critic_apply(ts.ddpg.critic, obs_c, a)
         ep_return = ts.ep_return + nxt.reward
         ep_qmax = jnp.maximum(ts.ep_qmax, q)
         stats = {"done": done, "return": ep_return, "qmax": ep_qmax, "reached": nxt.info["reached"] > 0,
