@@ -61,6 +61,9 @@ class RobotConfig:
     armature: float = _f(0.002, "body joint armature (reflected rotor inertia) [kg m^2]", 0.0, 10.0)
     limb_armature: float = _f(0.02, "limb joint armature (reflected inertia of the geared limb servo) [kg m^2]", 0.0, 10.0)
     joint_damping: float = _f(0.05, "passive joint damping [N m s / rad]", 0.0, 100.0)
+    limb_motor_damping: float = _f(0.0, "the limb servos' back-EMF as extra passive limb-joint damping: with it an "
+                                   "unloaded limb turns at most limb_torque / this fast (a DC servo's torque-speed "
+                                   "line; 0: no speed limit) [N m s / rad]", 0.0, 100.0)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -39,7 +39,8 @@ def mjcf(cfg: Config) -> str:
         ll = r.limb_length
         return f"""
         <body name="{name}" pos="{side * (hw + C.LIMB_OFFSET):.4f} 0 0">
-          <joint name="{name}_joint" type="hinge" axis="-1 0 0" limited="false" armature="{r.limb_armature}"/>
+          <joint name="{name}_joint" type="hinge" axis="-1 0 0" limited="false" armature="{r.limb_armature}"
+                 damping="{r.joint_damping + r.limb_motor_damping}"/>
           <geom name="{name}_leg" type="capsule" fromto="0 0 0 0 0 {-ll:.4f}" size="{C.LIMB_RADIUS}"
                 mass="{0.6 * r.limb_mass:.5f}" contype="0" conaffinity="0" rgba="0.9 0.6 0.2 1"/>
           <geom name="{name}_foot" type="sphere" pos="0 0 {-ll:.4f}" size="{C.FOOT_RADIUS}"

@@ -169,6 +169,18 @@ def test_critic_features_at_reset_after_walking_and_upside_down(small_env):
     assert f["up_shoulder"] == pytest.approx(-1.0, abs=1e-4) and f["up_hip"] == pytest.approx(-1.0, abs=1e-4)
 
 
+def test_limb_motor_damping_adds_to_the_limb_joints_only():
+    """robot.limb_motor_damping is passive damping on the 4 limb hinges (on top of joint_damping);
+    the body joints and the free joint keep theirs."""
+    base = np.asarray(sm.make_env(sm.load_config("smoke")).mjx_model.dof_damping)
+    env = sm.make_env(sm.load_config("smoke", ["robot.limb_motor_damping=1.5"]))
+    diff = np.asarray(env.mjx_model.dof_damping) - base
+    limb = np.zeros(diff.shape, bool)
+    limb[env.idx.limb_dof] = True
+    np.testing.assert_allclose(diff[limb], 1.5, rtol=1e-6)
+    assert np.all(diff[~limb] == 0.0)
+
+
 def test_unknown_reward_kind_is_refused():
     with pytest.raises(sm.config.ConfigError, match="task.reward"):
         sm.load_config("default", ["task.reward=speed"])
