@@ -7,9 +7,10 @@
 Every candidate walks the Table 1 ground gait on firm ground and one fixed mud gait in the mud
 (`controller.by_terrain`): PAPER_GROUND plus uniform noise of +-S in normalized action units on
 every parameter (--centre-drive D: around PAPER_GROUND with its drive set to D, e.g. the best
-drive-only mud gait of --drives, so the search asks what the other 25 parameters add). Stage 1 runs each candidate once from the start line (random CPG phases from
-the config); stage 2 re-runs the K best R times each with fresh phases and reports their success
-rates next to PAPER_GROUND alone and the Table 1 switch (PAPER_GROUND -> PAPER_MUD). An upper
+drive-only mud gait of --drives, so the search asks what the other 25 parameters add). Stage 1
+runs each candidate once from the start line (random CPG phases from the config); stage 2 re-runs
+the K best R times each with fresh phases and reports their success rates next to PAPER_GROUND
+alone, the search centre and the Table 1 switch (PAPER_GROUND -> PAPER_MUD). An upper
 reference for what a policy that only switches gait on the terrain flag can reach; all runs are
 whole episodes (`ddpg.train.evaluate`), batched. Writes <out>/mud_gait_search.json and .png.
 

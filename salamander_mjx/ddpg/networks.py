@@ -5,8 +5,9 @@ Actor: state [.., 7] -> action [.., 26] in [-1, 1]. The paper uses tanh output h
 angle-scaling parameters (the eps_k) and sigmoid heads for the rest; a sigmoid head s in (0, 1)
 is mapped onto the env's normalized action by 2 s - 1, so both kinds land in (-1, 1).
 Critic: (state [.., 7], action [.., 26]) -> Q [..], linear output; with privileged critic
-features (asymmetric actor-critic) its state is [.., 7 + 7] and the actor reads the first 7. Optionally a pair of critics
-(clipped double-Q, as in TD3): their parameters stacked on a leading axis of 2.
+features (asymmetric actor-critic) its state is [.., 7 + 7] and the actor reads the first 7.
+Optionally a pair of critics (clipped double-Q, as in TD3): their parameters stacked on a leading
+axis of 2.
 """
 
 from __future__ import annotations
