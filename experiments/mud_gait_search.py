@@ -101,17 +101,18 @@ def main(argv=None) -> int:
     reached, progress, _ = run(cand, cfg.seed)
     score = progress + 10.0 * reached  # reached first, then progress
     top = np.argsort(-score)[: args.top]
-    rows = np.concatenate([np.repeat(cand[top], args.repeats, 0),
-                           np.repeat(a_ground[None], args.repeats, 0),
-                           np.repeat(centre[None], args.repeats, 0),
-                           np.repeat(np.asarray(cpg.to_action(cpg.PAPER_MUD))[None], args.repeats, 0)])
+    # Stage 2: the top K, PAPER_GROUND, the search centre (when it is not PAPER_GROUND) and the Table 1 switch.
+    refs = [a_ground] + ([centre] if args.centre_drive is not None else []) + [np.asarray(cpg.to_action(cpg.PAPER_MUD))]
+    rows = np.concatenate([np.repeat(cand[top], args.repeats, 0)] + [np.repeat(r[None], args.repeats, 0) for r in refs])
     r2, p2, t2 = run(rows, cfg.seed + 1)
     wall = time.time() - t0
     K, R = args.top, args.repeats
+    ref_success = [float(r2[K * R + i * R:K * R + (i + 1) * R].mean()) for i in range(len(refs))]
     res = {"stage1_success_rate": float(reached.mean()), "stage1_candidates": args.candidates,
-           "top": [], "paper_ground_success": float(r2[K * R:K * R + R].mean()),
-           "centre_success": float(r2[K * R + R:K * R + 2 * R].mean()), "centre_drive": args.centre_drive,
-           "paper_switch_success": float(r2[K * R + 2 * R:].mean()), "repeats": R, "wall_time_s": wall}
+           "top": [], "paper_ground_success": ref_success[0],
+           "centre_success": ref_success[1] if args.centre_drive is not None else ref_success[0],
+           "centre_drive": args.centre_drive, "paper_switch_success": ref_success[-1], "repeats": R,
+           "wall_time_s": wall}
     for k in range(K):
         sl = slice(k * R, (k + 1) * R)
         res["top"].append({"success_rate": float(r2[sl].mean()), "mean_progress_m": float(p2[sl].mean()),
@@ -122,7 +123,8 @@ def main(argv=None) -> int:
     (out / "mud_gait_search.json").write_text(json.dumps(res, indent=1))
     print(f"stage 1: {args.candidates} mud gaits once each: {reached.mean():.2f} reach the target")
     print(f"stage 2 ({R} fresh starts each): PAPER_GROUND {res['paper_ground_success']:.2f}, "
-          f"search centre {res['centre_success']:.2f}, Table 1 switch {res['paper_switch_success']:.2f}")
+          + (f"search centre {res['centre_success']:.2f}, " if args.centre_drive is not None else "")
+          + f"Table 1 switch {res['paper_switch_success']:.2f}")
     for k, t in enumerate(res["top"]):
         p = dict(zip(cpg.PARAM_NAMES, t["mud_params"]))
         print(f"  top {k + 1}: success {t['success_rate']:.2f}, progress {t['mean_progress_m']:.2f} m; mud drive "
@@ -134,11 +136,11 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    centre_name = "centre" if args.centre_drive is None else f"centre (drive {args.centre_drive:g})"
-    labels = [f"top {k + 1}" for k in range(K)] + ["PAPER_GROUND", centre_name, "Table 1 switch"]
-    vals = [t["success_rate"] for t in res["top"]] + [res["paper_ground_success"], res["centre_success"],
-                                                     res["paper_switch_success"]]
-    ax.bar(labels, vals, color=["tab:blue"] * K + ["k", "grey", "saddlebrown"])
+    centre = [] if args.centre_drive is None else [(f"centre (drive {args.centre_drive:g})", res["centre_success"], "grey")]
+    bars = ([(f"top {k + 1}", t["success_rate"], "tab:blue") for k, t in enumerate(res["top"])]
+            + [("PAPER_GROUND", res["paper_ground_success"], "k")] + centre
+            + [("Table 1 switch", res["paper_switch_success"], "saddlebrown")])
+    ax.bar([b[0] for b in bars], [b[1] for b in bars], color=[b[2] for b in bars])
     ax.set_ylabel(f"success rate ({R} random starts)")
     ax.set_ylim(0, 1)
     ax.set_title("fixed mud gaits (PAPER_GROUND on ground): reach 4 m in time")
