@@ -1,19 +1,21 @@
-# Tiny configuration for tests: a few envs, a few chunks, small networks' workload.
+# Tiny configuration for tests and notebooks: 4 envs, 6 chunks of 4 steps, a few seconds of CPU.
+# Everything not named here is the default (salamander_mjx/config.py).
 sim:
   ctrl_dt: 0.02
 task:
-  reset_phase_noise: 3.1416  # random CPG start phases: every episode differs
   episode_length_s: 0.2
-  reward: progress
 ddpg:
+  gamma: 0.99
+  tau: 0.001
   batch_size: 32
   replay_capacity: 2000
   updates_per_step: 1
   warmup_steps: 2
-  n_step: 3
+  critics: 1
   critic_warmup_updates: 2  # the actor starts learning mid-run: resume tests cover both phases
-  policy_delay: 2           # and the delayed (TD3) actor and target updates
-  anchor_weight: 0.25
+  noise_mu: 0.3
+  noise_beta: 0.5
+  noise_sigma_other: 0.0
 train:
   num_envs: 4
   total_env_steps: 96

@@ -30,9 +30,13 @@ def _parse(argv):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small sizes, a few minutes")
     ap.add_argument("--json", default="results/benchmark.json", help="where to write the figures")
-    ap.add_argument("--cpu-devices", type=int, default=os.cpu_count() or 1,
-                    help="split the CPU into N XLA devices (default: one per core) and measure the batch "
-                         "sharded over them beside the single-device figure")
+    ap.add_argument(
+        "--cpu-devices",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="split the CPU into N XLA devices (default: one per core) and measure the batch "
+        "sharded over them beside the single-device figure",
+    )
     ap.add_argument("--config", default="default")
     ap.add_argument("overrides", nargs="*", help="config overrides for the baseline model")
     return ap.parse_args(argv)
@@ -76,6 +80,7 @@ class Workload:
             def body(d, c):
                 d = d.replace(ctrl=jnp.broadcast_to(c, d.ctrl.shape))
                 return jax.vmap(mjx.step, in_axes=(None, 0))(m, d), None
+
             return jax.lax.scan(body, d, ctrl)[0]
 
         f = jax.jit(run)
@@ -115,14 +120,18 @@ class Workload:
         keys = jax.random.split(jax.random.PRNGKey(0), n_envs)
         s0 = jax.vmap(env.reset)(keys)
         a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (n_envs, 26))
-        f_env = jax.jit(lambda s: jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, a), None), s, None,
-                                               length=n_env_steps)[0])
+        f_env = jax.jit(
+            lambda s: jax.lax.scan(
+                lambda s, _: (jax.vmap(env.step)(s, a), None), s, None, length=n_env_steps
+            )[0]
+        )
         m = env.mjx_model
         n_phys = n_env_steps * env.n_substeps
 
         def bare(d):
             def body(d, _):
                 return jax.vmap(mjx.step, in_axes=(None, 0))(m, d), None
+
             return jax.lax.scan(body, d, None, length=n_phys)[0]
 
         f_bare = jax.jit(bare)
@@ -150,7 +159,8 @@ _COMPILE_SCRIPT = textwrap.dedent("""
     step = jax.jit(jax.vmap(env.step)).lower(s, a).compile()
     t_compile = time.perf_counter() - t0
     jax.block_until_ready(step(s, a))
-    print(json.dumps({"env_step_compile_s": t_compile, "start_to_first_step_s": time.perf_counter() - t_start}))
+    first = time.perf_counter() - t_start
+    print(json.dumps({"env_step_compile_s": t_compile, "start_to_first_step_s": first}))
 """)
 
 _MEMORY_SCRIPT = textwrap.dedent("""
@@ -168,46 +178,64 @@ _MEMORY_SCRIPT = textwrap.dedent("""
 def _subprocess_json(script, *args, timeout=900):
     root = pathlib.Path(__file__).resolve().parent.parent
     env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    p = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True,
-                       timeout=timeout, env=env, cwd=root)
+    p = subprocess.run(
+        [sys.executable, "-c", script, *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=root,
+    )
     if p.returncode != 0:
         return {"error": p.stderr.strip().splitlines()[-1] if p.stderr.strip() else f"exit {p.returncode}"}
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
-def _train_startup(cache_dir: str, config: str, overrides, n_chunk_lines: int = 2, timeout: float = 900):
-    """Launch `python -m experiments.train` in a fresh process with cache `cache_dir`; read its
-    'ready:' line and the first chunk lines, then stop it. Returns figures or {'error': ...}."""
-    import re
+def _train_startup(cache_dir: str, config: str, overrides, n_chunks: int = 2, timeout: float = 900):
+    """Launch `python -m experiments.train` in a fresh process with cache `cache_dir`; read its run
+    directory (startup.json, the first metrics.jsonl rows), then stop it. Returns figures or
+    {'error': ...}."""
     import shutil
+
+    from salamander_mjx.rundir import RunDir
 
     root = pathlib.Path(__file__).resolve().parent.parent
     out = pathlib.Path(tempfile.mkdtemp(prefix="bench_train_"))
+    run = RunDir(out / "run")
     env = dict(os.environ, SALAMANDER_JAX_CACHE=cache_dir)
     t0 = time.time()
-    p = subprocess.Popen([sys.executable, "-m", "experiments.train", "--config", config, "--out", str(out / "run"),
-                          *overrides], cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                         text=True)
-    res, chunks = {}, []
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "experiments.train",
+            "--config",
+            config,
+            "--out",
+            str(run.path),
+            "--no-progress",
+            *overrides,
+        ],
+        cwd=root,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    res, rows = {}, []
     try:
-        for line in p.stdout:
-            if time.time() - t0 > timeout:
+        while time.time() - t0 < timeout and p.poll() is None:
+            time.sleep(0.5)
+            rows = run.metrics()
+            if len(rows) >= n_chunks:
                 break
-            m = re.match(r"ready: train chunk traced and compiled in ([\d.]+) s, ([\d.]+) s after launch", line)
-            if m:
-                res.update(train_chunk_compile_s=float(m.group(1)), ready_s=float(m.group(2)))
-            m = re.match(r"chunk \d+/\d+ env_steps (\d+) updates (\d+) .*\[([\d.]+) env steps/s\]", line)
-            if m:
-                chunks.append((int(m.group(1)), int(m.group(2)), float(m.group(3)), time.time() - t0))
-                if len(chunks) >= n_chunk_lines:
-                    break
+        res.update(run.startup() or {})
     finally:
         p.kill()
         p.wait()
         shutil.rmtree(out, ignore_errors=True)
-    if "ready_s" not in res or not chunks:
-        return {"error": "experiments.train did not report readiness and a chunk in time"}
-    res["chunks"] = chunks
+    if "ready_s" not in res or not rows:
+        return {"error": "experiments.train wrote no startup.json and metrics row in time"}
+    res["chunks"] = [(r["env_steps"], r["updates"], r["env_steps_per_s"]) for r in rows]
     return res
 
 
@@ -232,9 +260,19 @@ def main(argv=None) -> int:
     n_steps = 50 if quick else 100
     sizes = [1, 64, 256] if quick else [1, 64, 256, 1024, 4096]
     lever_envs = 256 if quick else 1024
-    out = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version(),
-                       "jax": jax.__version__, "mujoco": mujoco.__version__, "devices": jax.device_count()},
-           "config": args.config, "overrides": args.overrides, "quick": quick}
+    out = {
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "jax": jax.__version__,
+            "mujoco": mujoco.__version__,
+            "devices": jax.device_count(),
+        },
+        "config": args.config,
+        "overrides": args.overrides,
+        "quick": quick,
+    }
     w = Workload(cfg, n_steps)
     print(f"machine: {out['machine']}")
 
@@ -244,31 +282,59 @@ def main(argv=None) -> int:
     n_dev = jax.device_count()
     sh = parallel.env_sharding() if n_dev > 1 else None
     rows = []
-    print(f"\nphysics steps/s ({n_steps}-step rollouts of the Table 1 gait; solver {cfg.sim.solver}, "
-          f"{cfg.sim.iterations} it, {cfg.sim.ls_iterations} ls, {cfg.sim.cone} cone; dt {cfg.sim.sim_dt} s)")
-    print(f"{'envs':>6}{'MJX 1 dev':>11}{f'MJX {n_dev} dev':>11}{'C 1 thr':>10}{'C 2 thr':>10}"
-          f"{'MJX/C2':>8}{'compile s':>10}")
+    print(
+        f"\nphysics steps/s ({n_steps}-step rollouts of the Table 1 gait; solver {cfg.sim.solver}, "
+        f"{cfg.sim.iterations} it, {cfg.sim.ls_iterations} ls, {cfg.sim.cone} cone; dt {cfg.sim.sim_dt} s)"
+    )
+    print(
+        f"{'envs':>6}{'MJX 1 dev':>11}{f'MJX {n_dev} dev':>11}{'C 1 thr':>10}{'C 2 thr':>10}"
+        f"{'MJX/C2':>8}{'compile s':>10}"
+    )
     for n in sizes:
         one, comp = w.mjx_sps(n)
         many = w.mjx_sps(n, sharding=sh)[0] if sh is not None and n % n_dev == 0 else float("nan")
         best = max(one, many) if many == many else one
         c1, c2 = w.c_sps(n, 1), w.c_sps(n, 2)
-        rows.append(dict(envs=n, mjx_sps_1dev=one, mjx_sps_sharded=many, devices=n_dev, c1_sps=c1, c2_sps=c2,
-                         ratio=best / c2, compile_s=comp))
-        print(f"{n:>6}{one:>11.0f}{many:>11.0f}{c1:>10.0f}{c2:>10.0f}{best / c2:>8.3f}{comp:>10.1f}", flush=True)
+        rows.append(
+            dict(
+                envs=n,
+                mjx_sps_1dev=one,
+                mjx_sps_sharded=many,
+                devices=n_dev,
+                c1_sps=c1,
+                c2_sps=c2,
+                ratio=best / c2,
+                compile_s=comp,
+            )
+        )
+        print(
+            f"{n:>6}{one:>11.0f}{many:>11.0f}{c1:>10.0f}{c2:>10.0f}{best / c2:>8.3f}{comp:>10.1f}", flush=True
+        )
     out["physics"] = rows
 
     # 2. Full env step against bare physics.
     n_ov = 64 if quick else 256
     t_env, t_bare = w.env_vs_bare(n_ov, 10 if quick else 25)
-    out["env_overhead"] = {"envs": n_ov, "t_env_s": t_env, "t_bare_s": t_bare, "overhead_pct": 100 * (t_env / t_bare - 1)}
-    print(f"\nfull env step vs bare mjx.step, {n_ov} envs, same substeps: {t_env:.3f} s vs {t_bare:.3f} s "
-          f"-> overhead {100 * (t_env / t_bare - 1):+.1f} %")
+    out["env_overhead"] = {
+        "envs": n_ov,
+        "t_env_s": t_env,
+        "t_bare_s": t_bare,
+        "overhead_pct": 100 * (t_env / t_bare - 1),
+    }
+    print(
+        f"\nfull env step vs bare mjx.step, {n_ov} envs, same substeps: {t_env:.3f} s vs {t_bare:.3f} s "
+        f"-> overhead {100 * (t_env / t_bare - 1):+.1f} %"
+    )
 
     # 3. Levers, each against the baseline in this run.
-    levers = [("baseline", [])] + [(o, [o]) for o in (
-        ["sim.ls_iterations=2", "sim.ls_iterations=8", "sim.iterations=1", "sim.cone=pyramidal"]
-        if not quick else ["sim.ls_iterations=2"])]
+    levers = [("baseline", [])] + [
+        (o, [o])
+        for o in (
+            ["sim.ls_iterations=2", "sim.ls_iterations=8", "sim.iterations=1", "sim.cone=pyramidal"]
+            if not quick
+            else ["sim.ls_iterations=2"]
+        )
+    ]
     print(f"\nlevers at {lever_envs} envs (each measured now; physics only)")
     print(f"{'lever':<24}{'MJX sps':>10}{'C2 sps':>10}{'MJX/C2':>8}{'vs baseline':>13}")
     lever_rows, base = [], None
@@ -292,25 +358,37 @@ def main(argv=None) -> int:
     # 6. The training loop: start-up cold and warm, then its throughput and share of physics.
     if not quick:
         with tempfile.TemporaryDirectory() as cache:
-            t_cold = _train_startup(cache, args.config, args.overrides, n_chunk_lines=1)
-            t_warm = _train_startup(cache, args.config, args.overrides, n_chunk_lines=3)
+            t_cold = _train_startup(cache, args.config, args.overrides, n_chunks=1)
+            t_warm = _train_startup(cache, args.config, args.overrides, n_chunks=3)
         tc = sm.load_config(args.config, args.overrides)
         train = {"cold": t_cold, "warm": t_warm}
         if "chunks" in t_warm and len(t_warm["chunks"]) >= 2:
             sps = t_warm["chunks"][-1][2]  # steady state: the last chunk line read
             batched_per_s = sps / tc.train.num_envs
-            phys = next((r["mjx_sps_sharded"] if r["mjx_sps_sharded"] == r["mjx_sps_sharded"] else r["mjx_sps_1dev"])
-                        for r in rows if r["envs"] == max(x["envs"] for x in rows if x["envs"] <= tc.train.num_envs))
+            phys = next(
+                (r["mjx_sps_sharded"] if r["mjx_sps_sharded"] == r["mjx_sps_sharded"] else r["mjx_sps_1dev"])
+                for r in rows
+                if r["envs"] == max(x["envs"] for x in rows if x["envs"] <= tc.train.num_envs)
+            )
             phys_share = sps * tc.n_substeps / phys
-            train.update(env_steps_per_s=sps, updates_per_s=batched_per_s * tc.ddpg.updates_per_step,
-                         physics_share=phys_share,
-                         first_step_s=t_warm["ready_s"] + 1.0 / batched_per_s)
-            print(f"\ntraining loop ({tc.train.num_envs} envs, {tc.ddpg.updates_per_step} updates of batch "
-                  f"{tc.ddpg.batch_size} per step): {sps:.0f} env steps/s, {train['updates_per_s']:.1f} updates/s; "
-                  f"physics share {100 * phys_share:.0f} % (pure physics at this batch: {phys:.0f} steps/s)")
-            print(f"train start-up: cold {t_cold.get('ready_s')} s to a compiled chunk (chunk compile "
-                  f"{t_cold.get('train_chunk_compile_s')} s); warm cache {t_warm['ready_s']:.1f} s "
-                  f"(compile {t_warm['train_chunk_compile_s']:.1f} s); first training step ~{train['first_step_s']:.1f} s")
+            train.update(
+                env_steps_per_s=sps,
+                updates_per_s=batched_per_s * tc.ddpg.updates_per_step,
+                physics_share=phys_share,
+                first_step_s=t_warm["ready_s"] + 1.0 / batched_per_s,
+            )
+            print(
+                f"\ntraining loop ({tc.train.num_envs} envs, {tc.ddpg.updates_per_step} updates of batch "
+                f"{tc.ddpg.batch_size} per step): {sps:.0f} env steps/s, "
+                f"{train['updates_per_s']:.1f} updates/s; "
+                f"physics share {100 * phys_share:.0f} % (pure physics at this batch: {phys:.0f} steps/s)"
+            )
+            print(
+                f"train start-up: cold {t_cold.get('ready_s')} s to a compiled chunk (chunk compile "
+                f"{t_cold.get('train_chunk_compile_s')} s); warm cache {t_warm['ready_s']:.1f} s "
+                f"(compile {t_warm['train_chunk_compile_s']:.1f} s); "
+                f"first training step ~{train['first_step_s']:.1f} s"
+            )
         else:
             print(f"\ntraining loop: not measured ({t_cold}, {t_warm})")
         out["train"] = train

@@ -12,7 +12,7 @@ runs each candidate once from the start line (random CPG phases from the config)
 the K best R times each with fresh phases and reports their success rates next to PAPER_GROUND
 alone, the search centre and the Table 1 switch (PAPER_GROUND -> PAPER_MUD). An upper
 reference for what a policy that only switches gait on the terrain flag can reach; all runs are
-whole episodes (`ddpg.train.evaluate`), batched. Writes <out>/mud_gait_search.json and .png.
+whole episodes (`salamander_mjx.evaluation.evaluate`), batched. Writes <out>/mud_gait_search.json and .png.
 
 --sensitivity DELTA instead moves one parameter at a time by -DELTA and +DELTA (normalized units)
 from PAPER_GROUND in the mud and runs each of those 52 gaits (and PAPER_GROUND) R times: which
@@ -39,18 +39,34 @@ from experiments._setup import cli_config, set_cpu_devices, setup_jax
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.mud_gait_search", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.mud_gait_search", description=__doc__.split("\n\n")[0]
+    )
     ap.add_argument("--config", default="default")
     ap.add_argument("--candidates", type=int, default=256)
     ap.add_argument("--top", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=16)
     ap.add_argument("--spread", type=float, default=0.35, help="noise half-width, normalized action units")
-    ap.add_argument("--centre-drive", type=float, default=None, metavar="D",
-                    help="random search around PAPER_GROUND with this drive (default: PAPER_GROUND itself)")
-    ap.add_argument("--sensitivity", type=float, default=None, metavar="DELTA",
-                    help="one-parameter-at-a-time mode: move each parameter by -+DELTA (normalized)")
-    ap.add_argument("--drives", default=None, metavar="D1,D2,...",
-                    help="mud-drive mode: PAPER_GROUND with only the drive changed in mud, full outcomes")
+    ap.add_argument(
+        "--centre-drive",
+        type=float,
+        default=None,
+        metavar="D",
+        help="random search around PAPER_GROUND with this drive (default: PAPER_GROUND itself)",
+    )
+    ap.add_argument(
+        "--sensitivity",
+        type=float,
+        default=None,
+        metavar="DELTA",
+        help="one-parameter-at-a-time mode: move each parameter by -+DELTA (normalized)",
+    )
+    ap.add_argument(
+        "--drives",
+        default=None,
+        metavar="D1,D2,...",
+        help="mud-drive mode: PAPER_GROUND with only the drive changed in mud, full outcomes",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="results/mud_gait_search")
     ap.add_argument("overrides", nargs="*")
@@ -60,93 +76,117 @@ def main(argv=None) -> int:
         return 2
     set_cpu_devices()
     setup_jax()
-    import jax
-    import jax.numpy as jnp
-
     import salamander_mjx as sm
-    from salamander_mjx import cpg, parallel
-    from salamander_mjx.ddpg import train as T
+    from salamander_mjx import cpg, parallel, policy
 
-    env = sm.make_env(cfg)
     a_ground = np.asarray(cpg.to_action(cpg.PAPER_GROUND))
     rng = np.random.default_rng(args.seed)
     centre = a_ground
     if args.centre_drive is not None:
-        lo, hi = cpg.PARAM_LOW[T.DRIVE], cpg.PARAM_HIGH[T.DRIVE]
-        if not lo <= args.centre_drive <= hi:
-            print(f"--centre-drive={args.centre_drive:g}: allowed: a drive in [{lo:g}, {hi:g}]", file=sys.stderr)
+        try:
+            centre = np.asarray(cpg.to_action(policy.with_drive(cpg.PAPER_GROUND, args.centre_drive)))
+        except ValueError as e:
+            print(f"--centre-drive={args.centre_drive:g}: {e}", file=sys.stderr)
             return 2
-        p = np.array(cpg.PAPER_GROUND, np.float32)
-        p[T.DRIVE] = args.centre_drive
-        centre = np.asarray(cpg.to_action(p))
-    cand = np.clip(centre + rng.uniform(-args.spread, args.spread, (args.candidates, 26)), -1, 1).astype(np.float32)
+    cand = np.clip(centre + rng.uniform(-args.spread, args.spread, (args.candidates, 26)), -1, 1).astype(
+        np.float32
+    )
 
     def run(mud_actions, seed):
-        """One episode per row of mud_actions [n, 26] (PAPER_GROUND on ground)."""
+        """One episode per row of mud_actions [n, 26] (PAPER_GROUND on ground), starts from `seed`:
+        one terrain-switch policy whose mud row differs per env (padded to the device count)."""
         n = mud_actions.shape[0]
-        pad = -(-n // jax.device_count()) * jax.device_count()
-        A = jnp.asarray(np.concatenate([mud_actions, np.repeat(mud_actions[-1:], pad - n, 0)]))
-        A = parallel.shard_envs(A)
-        g = jnp.asarray(a_ground)
-        policy = lambda o: jnp.where(o[:, 1:2] > 0.5, A, g)  # noqa: E731
+        size = parallel.padded_size(n)
+        mud = np.concatenate([mud_actions, np.repeat(mud_actions[-1:], size - n, 0)])
+        p = policy.Policy(np.stack([np.broadcast_to(a_ground, mud.shape), mud]), "by_terrain", "mud gaits")
         c = cfg if seed == cfg.seed else sm.config.from_dict({**sm.config.to_dict(cfg), "seed": seed})
-        ev = T.evaluate(c, env, policy, pad)
+        ev = sm.evaluate(c, p, size)
         return ev["reached"][:n], ev["progress"][:n], ev["time_to_target"][:n]
 
     if args.sensitivity is not None:
         return _sensitivity(args, cfg, run, a_ground)
     if args.drives is not None:
-        return _drives(args, cfg, env, a_ground)
+        return _drives(args, cfg)
     t0 = time.time()
     reached, progress, _ = run(cand, cfg.seed)
     score = progress + 10.0 * reached  # reached first, then progress
     top = np.argsort(-score)[: args.top]
-    # Stage 2: the top K, PAPER_GROUND, the search centre (when it is not PAPER_GROUND) and the Table 1 switch.
-    refs = [a_ground] + ([centre] if args.centre_drive is not None else []) + [np.asarray(cpg.to_action(cpg.PAPER_MUD))]
-    rows = np.concatenate([np.repeat(cand[top], args.repeats, 0)] + [np.repeat(r[None], args.repeats, 0) for r in refs])
+    # Stage 2: the top K, PAPER_GROUND, the search centre (when it is not PAPER_GROUND), the Table 1 switch.
+    refs = (
+        [a_ground]
+        + ([centre] if args.centre_drive is not None else [])
+        + [np.asarray(cpg.to_action(cpg.PAPER_MUD))]
+    )
+    rows = np.concatenate(
+        [np.repeat(cand[top], args.repeats, 0)] + [np.repeat(r[None], args.repeats, 0) for r in refs]
+    )
     r2, p2, t2 = run(rows, cfg.seed + 1)
     wall = time.time() - t0
     K, R = args.top, args.repeats
-    ref_success = [float(r2[K * R + i * R:K * R + (i + 1) * R].mean()) for i in range(len(refs))]
-    res = {"stage1_success_rate": float(reached.mean()), "stage1_candidates": args.candidates,
-           "top": [], "paper_ground_success": ref_success[0],
-           "centre_success": ref_success[1] if args.centre_drive is not None else ref_success[0],
-           "centre_drive": args.centre_drive, "paper_switch_success": ref_success[-1], "repeats": R,
-           "wall_time_s": wall}
+    ref_success = [float(r2[K * R + i * R : K * R + (i + 1) * R].mean()) for i in range(len(refs))]
+    res = {
+        "stage1_success_rate": float(reached.mean()),
+        "stage1_candidates": args.candidates,
+        "top": [],
+        "paper_ground_success": ref_success[0],
+        "centre_success": ref_success[1] if args.centre_drive is not None else ref_success[0],
+        "centre_drive": args.centre_drive,
+        "paper_switch_success": ref_success[-1],
+        "repeats": R,
+        "wall_time_s": wall,
+    }
     for k in range(K):
         sl = slice(k * R, (k + 1) * R)
-        res["top"].append({"success_rate": float(r2[sl].mean()), "mean_progress_m": float(p2[sl].mean()),
-                           "median_time_to_target_s": float(np.nanmedian(t2[sl])) if r2[sl].any() else None,
-                           "mud_params": [float(x) for x in cpg.from_action(cand[top[k]])]})
+        res["top"].append(
+            {
+                "success_rate": float(r2[sl].mean()),
+                "mean_progress_m": float(p2[sl].mean()),
+                "median_time_to_target_s": float(np.nanmedian(t2[sl])) if r2[sl].any() else None,
+                "mud_params": [float(x) for x in cpg.from_action(cand[top[k]])],
+            }
+        )
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "mud_gait_search.json").write_text(json.dumps(res, indent=1))
     print(f"stage 1: {args.candidates} mud gaits once each: {reached.mean():.2f} reach the target")
-    print(f"stage 2 ({R} fresh starts each): PAPER_GROUND {res['paper_ground_success']:.2f}, "
-          + (f"search centre {res['centre_success']:.2f}, " if args.centre_drive is not None else "")
-          + f"Table 1 switch {res['paper_switch_success']:.2f}")
+    print(
+        f"stage 2 ({R} fresh starts each): PAPER_GROUND {res['paper_ground_success']:.2f}, "
+        + (f"search centre {res['centre_success']:.2f}, " if args.centre_drive is not None else "")
+        + f"Table 1 switch {res['paper_switch_success']:.2f}"
+    )
     for k, t in enumerate(res["top"]):
         p = dict(zip(cpg.PARAM_NAMES, t["mud_params"]))
-        print(f"  top {k + 1}: success {t['success_rate']:.2f}, progress {t['mean_progress_m']:.2f} m; mud drive "
-              f"{p['drive']:.2f}, phi_within_limb {p['phi_within_limb']:.2f}, body_cR1 {p['body_cR1']:.3f}")
+        print(
+            f"  top {k + 1}: success {t['success_rate']:.2f}, "
+            f"progress {t['mean_progress_m']:.2f} m; mud drive "
+            f"{p['drive']:.2f}, phi_within_limb {p['phi_within_limb']:.2f}, body_cR1 {p['body_cR1']:.3f}"
+        )
     print(f"wall {wall:.0f} s; wrote {out}/mud_gait_search.json")
-    import matplotlib
+    from salamander_mjx import plots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    centre = [] if args.centre_drive is None else [(f"centre (drive {args.centre_drive:g})", res["centre_success"], "grey")]
-    bars = ([(f"top {k + 1}", t["success_rate"], "tab:blue") for k, t in enumerate(res["top"])]
-            + [("PAPER_GROUND", res["paper_ground_success"], "k")] + centre
-            + [("Table 1 switch", res["paper_switch_success"], "saddlebrown")])
-    ax.bar([b[0] for b in bars], [b[1] for b in bars], color=[b[2] for b in bars])
-    ax.set_ylabel(f"success rate ({R} random starts)")
-    ax.set_ylim(0, 1)
-    ax.set_title("fixed mud gaits (PAPER_GROUND on ground): reach 4 m in time")
-    plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
-    fig.tight_layout()
-    fig.savefig(out / "mud_gait_search.png", dpi=110)
+    centre = (
+        []
+        if args.centre_drive is None
+        else [(f"centre (drive {args.centre_drive:g})", res["centre_success"], "grey")]
+    )
+    bars = (
+        [(f"top {k + 1}", t["success_rate"], "tab:blue") for k, t in enumerate(res["top"])]
+        + [("PAPER_GROUND", res["paper_ground_success"], "k")]
+        + centre
+        + [("Table 1 switch", res["paper_switch_success"], "saddlebrown")]
+    )
+    plots.save(
+        {
+            "mud_gait_search.png": plots.success_bars(
+                [b[0] for b in bars],
+                [b[1] for b in bars],
+                [b[2] for b in bars],
+                R,
+                "fixed mud gaits (PAPER_GROUND on ground): reach 4 m in time",
+            )
+        },
+        out,
+    )
     return 0
 
 
@@ -154,7 +194,10 @@ def _sensitivity(args, cfg, run, a_ground) -> int:
     from salamander_mjx import cpg
 
     if not 0.0 < args.sensitivity <= 2.0:
-        print(f"--sensitivity={args.sensitivity}: allowed: a step in (0, 2] normalized action units", file=sys.stderr)
+        print(
+            f"--sensitivity={args.sensitivity}: allowed: a step in (0, 2] normalized action units",
+            file=sys.stderr,
+        )
         return 2
     R, d = args.repeats, args.sensitivity
     gaits = [a_ground]
@@ -168,68 +211,67 @@ def _sensitivity(args, cfg, run, a_ground) -> int:
     wall = time.time() - t0
     rate = reached.reshape(-1, R).mean(1)
     prog = progress.reshape(-1, R).mean(1)
-    res = {"delta": d, "repeats": R, "wall_time_s": wall,
-           "paper_ground": {"success_rate": float(rate[0]), "mean_progress_m": float(prog[0])},
-           "params": {n: {"minus": {"success_rate": float(rate[1 + 2 * i]), "mean_progress_m": float(prog[1 + 2 * i])},
-                          "plus": {"success_rate": float(rate[2 + 2 * i]), "mean_progress_m": float(prog[2 + 2 * i])}}
-                      for i, n in enumerate(cpg.PARAM_NAMES)}}
+    res = {
+        "delta": d,
+        "repeats": R,
+        "wall_time_s": wall,
+        "paper_ground": {"success_rate": float(rate[0]), "mean_progress_m": float(prog[0])},
+        "params": {
+            n: {
+                "minus": {"success_rate": float(rate[1 + 2 * i]), "mean_progress_m": float(prog[1 + 2 * i])},
+                "plus": {"success_rate": float(rate[2 + 2 * i]), "mean_progress_m": float(prog[2 + 2 * i])},
+            }
+            for i, n in enumerate(cpg.PARAM_NAMES)
+        },
+    }
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "mud_sensitivity.json").write_text(json.dumps(res, indent=1))
     print(f"PAPER_GROUND in mud: success {rate[0]:.2f}, progress {prog[0]:.2f} m ({R} random starts each)")
     for i, n in enumerate(cpg.PARAM_NAMES):
-        print(f"  {n:18s} -{d}: {rate[1 + 2 * i]:.2f} ({prog[1 + 2 * i]:.2f} m)   +{d}: {rate[2 + 2 * i]:.2f} "
-              f"({prog[2 + 2 * i]:.2f} m)")
+        print(
+            f"  {n:18s} -{d}: {rate[1 + 2 * i]:.2f} ({prog[1 + 2 * i]:.2f} m)   +{d}: {rate[2 + 2 * i]:.2f} "
+            f"({prog[2 + 2 * i]:.2f} m)"
+        )
     print(f"wall {wall:.0f} s; wrote {out}/mud_sensitivity.json")
-    import matplotlib
+    from salamander_mjx import plots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(10, 4))
-    x = np.arange(26)
-    ax.bar(x - 0.2, rate[1::2], 0.4, label=f"-{d}", color="tab:blue")
-    ax.bar(x + 0.2, rate[2::2], 0.4, label=f"+{d}", color="tab:orange")
-    ax.axhline(rate[0], color="k", lw=1, label="PAPER_GROUND")
-    ax.set_xticks(x, cpg.PARAM_NAMES, rotation=60, ha="right", fontsize=8)
-    ax.set_ylabel(f"success rate ({R} random starts)")
-    ax.set_ylim(0, 1)
-    ax.set_title("one mud-gait parameter moved from PAPER_GROUND (normalized units); PAPER_GROUND on ground")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "mud_sensitivity.png", dpi=110)
+    plots.save({"mud_sensitivity.png": plots.sensitivity_bars(rate[1::2], rate[2::2], rate[0], d, R)}, out)
     return 0
 
 
-def _drives(args, cfg, env, a_ground) -> int:
-    import jax.numpy as jnp
-
-    from salamander_mjx import cpg
-    from salamander_mjx.ddpg import train as T
+def _drives(args, cfg) -> int:
+    import salamander_mjx as sm
+    from salamander_mjx import cpg, plots, policy
 
     try:
         drives = [float(x) for x in args.drives.split(",")]
-    except ValueError:
-        drives = []
-    lo, hi = cpg.PARAM_LOW[T.DRIVE], cpg.PARAM_HIGH[T.DRIVE]
-    if not drives or any(not lo <= d <= hi for d in drives):
-        print(f"--drives={args.drives!r}: allowed: comma-separated drives in [{lo:g}, {hi:g}]", file=sys.stderr)
+        gaits = [policy.load("paper_ground")] + [
+            policy.by_terrain(cpg.PAPER_GROUND, policy.with_drive(cpg.PAPER_GROUND, d), f"mud drive {d:g}")
+            for d in drives
+        ]
+    except ValueError as e:
+        print(
+            f"--drives={args.drives!r}: {e}; allowed: comma-separated drives within the drive's range",
+            file=sys.stderr,
+        )
         return 2
-    g = jnp.asarray(a_ground)
-    policies, names = [lambda o: jnp.broadcast_to(g, (o.shape[0], 26))], ["PAPER_GROUND"]
-    for d in drives:
-        p = np.array(cpg.PAPER_GROUND, np.float32)
-        p[T.DRIVE] = d
-        m = jnp.asarray(cpg.to_action(p))
-        policies.append(lambda o, m=m: jnp.where(o[:, 1:2] > 0.5, m, g))
-        names.append(f"mud drive {d:g}")
+    names = [g.name for g in gaits]
     t0 = time.time()
-    results = T.evaluate_many(cfg, env, policies, args.repeats)
+    results = sm.evaluate(cfg, gaits, args.repeats)
     wall = time.time() - t0
-    rows = [{"gait": n, "mud_drive": (None if i == 0 else drives[i - 1]), "success_rate": r["success_rate"],
-             "mean_progress_m": float(np.mean(r["progress"])), "outcome": r["outcome"], "flipped_rate": r["flipped_rate"],
-             "reached_if_flipped": (float(r["reached"][r["flipped"]].mean()) if r["flipped"].any() else None)}
-            for i, (n, r) in enumerate(zip(names, results))]
+    rows = [
+        {
+            "gait": n,
+            "mud_drive": (None if i == 0 else drives[i - 1]),
+            "success_rate": r["success_rate"],
+            "mean_progress_m": float(np.mean(r["progress"])),
+            "outcome": r["outcome"],
+            "flipped_rate": r["flipped_rate"],
+            "reached_if_flipped": (float(r["reached"][r["flipped"]].mean()) if r["flipped"].any() else None),
+        }
+        for i, (n, r) in enumerate(zip(names, results))
+    ]
     res = {"episodes": args.repeats, "seed": cfg.seed, "wall_time_s": wall, "gaits": rows}
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -237,30 +279,24 @@ def _drives(args, cfg, env, a_ground) -> int:
     print(f"{args.repeats} paired starts each (seed {cfg.seed}); PAPER_GROUND on ground:")
     for r in rows:
         o = r["outcome"]
-        print(f"  {r['gait']:16s} reached {o['reached']:.2f}  left {o['left_side']:.2f}  behind {o['behind']:.2f}  "
-              f"exploded {o['bad_state']:.2f}  time {o['time_limit']:.2f}  upside down {r['flipped_rate']:.2f}")
+        print(
+            f"  {r['gait']:16s} reached {o['reached']:.2f}  left {o['left_side']:.2f}  "
+            f"behind {o['behind']:.2f}  "
+            f"exploded {o['bad_state']:.2f}  time {o['time_limit']:.2f}  upside down {r['flipped_rate']:.2f}"
+        )
     print(f"wall {wall:.0f} s; wrote {out}/mud_drives.json")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4))
-    keys = ["reached", "left_side", "behind", "bad_state", "time_limit"]
-    colors = ["tab:green", "tab:orange", "tab:purple", "tab:red", "tab:gray"]
-    bottom = np.zeros(len(rows))
-    for k, c in zip(keys, colors):
-        v = np.array([r["outcome"][k] for r in rows])
-        ax.bar(range(len(rows)), v, bottom=bottom, color=c, label=k)
-        bottom += v
-    ax.plot(range(len(rows)), [r["flipped_rate"] for r in rows], "kD", label="upside down (any time)")
-    ax.set_xticks(range(len(rows)), [r["gait"] for r in rows], rotation=20, ha="right")
-    ax.set_ylabel(f"fraction of {args.repeats} episodes")
-    ax.set_ylim(0, 1)
-    ax.set_title("PAPER_GROUND on ground, only the drive changed in mud: outcomes")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    fig.tight_layout()
-    fig.savefig(out / "mud_drives.png", dpi=110)
+    plots.save(
+        {
+            "mud_drives.png": plots.outcome_bars(
+                [r["gait"] for r in rows],
+                [r["outcome"] for r in rows],
+                [r["flipped_rate"] for r in rows],
+                args.repeats,
+                "PAPER_GROUND on ground, only the drive changed in mud: outcomes",
+            )
+        },
+        out,
+    )
     return 0
 
 

@@ -72,24 +72,39 @@ def main(argv=None) -> int:
     speed = r["progress"] / T[-1]
     import jax
 
-    print(f"{len(rows)} rollouts of {T[-1]:.1f} s in one batched call on {jax.device_count()} device(s): "
-          f"{wall:.1f} s wall (incl. compile)")
+    print(
+        f"{len(rows)} rollouts of {T[-1]:.1f} s in one batched call on {jax.device_count()} device(s): "
+        f"{wall:.1f} s wall (incl. compile)"
+    )
 
     # Summary table.
     summary = []
     for i, (gait, surface, _) in enumerate(rows):
         if gait.startswith("drive="):
             continue
-        summary.append(dict(gait=gait, surface=surface, progress_m=r["progress"][i], speed_m_s=speed[i],
-                            heading_deg=heading[i], resets=int(r["bad_state"][i])))
+        summary.append(
+            dict(
+                gait=gait,
+                surface=surface,
+                progress_m=r["progress"][i],
+                speed_m_s=speed[i],
+                heading_deg=heading[i],
+                resets=int(r["bad_state"][i]),
+            )
+        )
     with open(out / "summary.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(summary[0]))
         w.writeheader()
         w.writerows(summary)
-    print(f"\n{'gait':<14}{'surface':<8}{'progress [m]':>13}{'speed [m/s]':>12}{'heading [deg]':>14}{'resets':>7}")
+    print(
+        f"\n{'gait':<14}{'surface':<8}{'progress [m]':>13}{'speed [m/s]':>12}"
+        f"{'heading [deg]':>14}{'resets':>7}"
+    )
     for s in summary:
-        print(f"{s['gait']:<14}{s['surface']:<8}{s['progress_m']:>13.3f}{s['speed_m_s']:>12.4f}"
-              f"{s['heading_deg']:>14.1f}{s['resets']:>7d}")
+        print(
+            f"{s['gait']:<14}{s['surface']:<8}{s['progress_m']:>13.3f}{s['speed_m_s']:>12.4f}"
+            f"{s['heading_deg']:>14.1f}{s['resets']:>7d}"
+        )
 
     # Drive scan.
     scan = {}
@@ -111,94 +126,60 @@ def main(argv=None) -> int:
 
     ig, im = find("PAPER_GROUND", "ground"), find("PAPER_GROUND", "mud")
     v_ground, v_mud = speed[ig], speed[im]
-    candidates = {f"{g} ({s})": speed[i] for i, (g, s, _) in enumerate(rows)
-                  if s == "mud" and g != "PAPER_GROUND"}
+    candidates = {
+        f"{g} ({s})": speed[i] for i, (g, s, _) in enumerate(rows) if s == "mud" and g != "PAPER_GROUND"
+    }
     best = max(candidates, key=candidates.get)
     checks = [
-        (f"ground: PAPER_GROUND progress {r['progress'][ig]:.2f} m in {T[-1]:.0f} s (>= 1.0 m), "
-         f"heading {heading[ig]:.1f} deg (|.| <= 30)", r["progress"][ig] >= 1.0 and abs(heading[ig]) <= 30),
-        (f"mud: PAPER_GROUND speed {v_mud:.4f} m/s = {100 * v_mud / v_ground:.0f} % of ground (<= 25 %)",
-         v_mud <= 0.25 * v_ground),
-        (f"adaptation: best other gait in mud {best}: {candidates[best]:.4f} m/s = "
-         f"{candidates[best] / max(v_mud, 1e-9):.1f}x PAPER_GROUND (>= 2x)", candidates[best] >= 2 * v_mud),
+        (
+            f"ground: PAPER_GROUND progress {r['progress'][ig]:.2f} m in {T[-1]:.0f} s (>= 1.0 m), "
+            f"heading {heading[ig]:.1f} deg (|.| <= 30)",
+            r["progress"][ig] >= 1.0 and abs(heading[ig]) <= 30,
+        ),
+        (
+            f"mud: PAPER_GROUND speed {v_mud:.4f} m/s = {100 * v_mud / v_ground:.0f} % of ground (<= 25 %)",
+            v_mud <= 0.25 * v_ground,
+        ),
+        (
+            f"adaptation: best other gait in mud {best}: {candidates[best]:.4f} m/s = "
+            f"{candidates[best] / max(v_mud, 1e-9):.1f}x PAPER_GROUND (>= 2x)",
+            candidates[best] >= 2 * v_mud,
+        ),
     ]
     print("\nacceptance (simulation core):")
     for text, ok in checks:
         print(f"  [{'PASS' if ok else 'FAIL'}] {text}")
     _plots(out, sm, cfg, rows, r, drives, scan)
-    print(f"\nwrote {out}/summary.csv, drive_scan.csv, trajectories.png, course.png, drive_scan.png, cpg_traces.png")
+    print(
+        f"\nwrote {out}/summary.csv, drive_scan.csv, trajectories.png, course.png, drive_scan.png, "
+        "cpg_traces.png"
+    )
     return 0
 
 
 def _plots(out, sm, cfg, rows, r, drives, scan):
-    import matplotlib
+    from salamander_mjx import plots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    xy, T = r["xy"], r["time"]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.5), sharey=True)
-    for ax, surface in zip(axes, ("ground", "mud", "course")):
-        for i, (g, s, _) in enumerate(rows):
-            if s == surface and not g.startswith("drive="):
-                ax.plot(xy[i, :, 0], xy[i, :, 1], label=g)
-        if surface == "course":
-            ax.axhspan(cfg.terrain.mud_start, max(cfg.terrain.mud_end, xy[:, :, 1].max()), color="saddlebrown",
-                       alpha=0.2, label="mud")
-        ax.axhline(cfg.task.target_distance, color="k", ls="--", lw=0.8, label="target line")
-        ax.set_title(f"{surface}: girdle midpoint path")
-        ax.set_xlabel("x [m]")
-        ax.set_aspect("equal", adjustable="datalim")
-    axes[0].set_ylabel("y [m] (target direction)")
-    axes[-1].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "trajectories.png", dpi=110)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for i, (g, s, _) in enumerate(rows):
-        if s == "course":
-            ax.plot(T, xy[i, :, 1], label=g)
-            mud = r["terrain"][i].astype(bool)
-            ax.plot(T[mud], xy[i, mud, 1], "o", ms=2, color="saddlebrown")
-    ax.axhline(cfg.terrain.mud_start, color="saddlebrown", ls=":", label="mud starts")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("y of girdle midpoint [m]")
-    ax.set_title("fixed gaits on the course (brown dots: in mud)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "course.png", dpi=110)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    ax.plot(drives, [scan[float(d)]["ground"] for d in drives], "o-", label="firm ground")
-    ax.plot(drives, [scan[float(d)]["mud"] for d in drives], "s-", color="saddlebrown", label="mud")
-    ax.axvline(sm.cpg.PAPER_GROUND[7], color="k", ls="--", lw=0.8, label="Table 1 ground d = 3.01")
-    ax.axvline(sm.cpg.PAPER_MUD[7], color="gray", ls=":", lw=0.8, label="Table 1 mud d = 2.49")
-    ax.axvline(cfg.cpg.limb_d_high, color="r", ls="-.", lw=0.8, label="limb saturation")
-    ax.set_xlabel("drive d (other parameters PAPER_GROUND)")
-    ax.set_ylabel("forward speed [m/s]")
-    ax.set_title("drive scan")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "drive_scan.png", dpi=110)
-    plt.close(fig)
-
+    fixed = [i for i, (g, _, _) in enumerate(rows) if not g.startswith("drive=")]
+    course = [i for i, (_, s, _) in enumerate(rows) if s == "course"]
+    sub = lambda idx: {**r, "xy": r["xy"][idx], "terrain": r["terrain"][idx]}  # noqa: E731
     t, sp = sm.cpg.simulate(sm.cpg.PAPER_GROUND, 6.0, cfg.sim.sim_dt, cfg.cpg)
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for k in range(6):
-        a1.plot(t, sp[:, k] + 1.5 * k, label=f"body joint {k + 1}")
-    a1.set_ylabel("body setpoints [rad] (offset 1.5 per joint)")
-    a1.legend(fontsize=7, ncol=3)
-    for k, n in enumerate(("LF", "RF", "LH", "RH")):
-        a2.plot(t, sp[:, 6 + k], label=n)
-    a2.set_ylabel("cumulative limb setpoints [rad]")
-    a2.set_xlabel("time [s]")
-    a2.legend(fontsize=8)
-    a1.set_title("open-loop CPG, PAPER_GROUND")
-    fig.tight_layout()
-    fig.savefig(out / "cpg_traces.png", dpi=110)
-    plt.close(fig)
+    plots.save(
+        {
+            "trajectories.png": plots.open_loop_paths(
+                [rows[i][0] for i in fixed], [rows[i][1] for i in fixed], sub(fixed), cfg
+            ),
+            "course.png": plots.open_loop_course([rows[i][0] for i in course], sub(course), cfg),
+            "drive_scan.png": plots.drive_scan(
+                drives,
+                [scan[float(d)]["ground"] for d in drives],
+                [scan[float(d)]["mud"] for d in drives],
+                cfg,
+            ),
+            "cpg_traces.png": plots.cpg_traces(t, sp, "open-loop CPG, PAPER_GROUND"),
+        },
+        out,
+    )
 
 
 if __name__ == "__main__":

@@ -27,13 +27,18 @@ from experiments._setup import cli_config, set_cpu_devices, setup_jax
 def _args(argv):
     p = argparse.ArgumentParser(prog="python -m experiments.sweep", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", default="default", help="preset in configs/ or a YAML path")
-    p.add_argument("--controller", default="paper_ground",
-                   help="paper_ground, paper_mud, paper_switch (Table 1 ground column on ground, mud column in mud), "
-                        "a training run directory or a checkpoint .npz")
+    p.add_argument(
+        "--controller",
+        default="paper_ground",
+        help="paper_ground, paper_mud, paper_switch (Table 1 ground column on ground, mud column in mud), "
+        "a training run directory or a checkpoint .npz",
+    )
     p.add_argument("--duration", type=float, default=20.0, help="rollout length [s]")
     p.add_argument("--out", default=None, help="output directory (default results/sweep-<time>)")
     p.add_argument("--chunk-size", type=int, default=256, help="most envs per compiled call")
-    p.add_argument("items", nargs="*", help="grid.NAME=start:stop:num | grid.NAME=v1,v2 | section.field=value")
+    p.add_argument(
+        "items", nargs="*", help="grid.NAME=start:stop:num | grid.NAME=v1,v2 | section.field=value"
+    )
     return p.parse_args(argv)
 
 
@@ -44,9 +49,12 @@ def main(argv=None) -> int:
     for item in args.items:
         if item.startswith("grid."):
             if "=" not in item:
-                print(f"error: {item!r}: expected grid.NAME=start:stop:num or grid.NAME=v1,v2,...", file=sys.stderr)
+                print(
+                    f"error: {item!r}: expected grid.NAME=start:stop:num or grid.NAME=v1,v2,...",
+                    file=sys.stderr,
+                )
                 return 2
-            k, v = item[len("grid."):].split("=", 1)
+            k, v = item[len("grid.") :].split("=", 1)
             grid_text[k] = v
         else:
             overrides.append(item)
@@ -62,7 +70,7 @@ def main(argv=None) -> int:
     try:
         grid = {k: S.parse_range(v) for k, v in grid_text.items()}
         S.grid_points(cfg, S.check_grid(cfg, grid))
-        ctrl = sm.as_controller(args.controller)
+        ctrl = sm.policy.load(args.controller)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -75,12 +83,20 @@ def main(argv=None) -> int:
     df = sm.sweep(cfg, ctrl, args.duration, chunk_size=args.chunk_size, **grid)
     wall = time.time() - t0
     df.to_csv(out / "sweep.csv", index=False)
-    (out / "sweep.json").write_text(json.dumps({
-        "controller": ctrl.name, "duration_s": df.attrs["duration_s"], "grid": {k: list(map(float, v)) for k, v in grid.items()},
-        "points": n, "wall_time_s": wall, "config": args.config, "overrides": overrides}, indent=1))
-    import matplotlib
-
-    matplotlib.use("Agg")
+    (out / "sweep.json").write_text(
+        json.dumps(
+            {
+                "controller": ctrl.name,
+                "duration_s": df.attrs["duration_s"],
+                "grid": {k: list(map(float, v)) for k, v in grid.items()},
+                "points": n,
+                "wall_time_s": wall,
+                "config": args.config,
+                "overrides": overrides,
+            },
+            indent=1,
+        )
+    )
     from salamander_mjx import plots
 
     plots.save_sweep_figures(df, out)

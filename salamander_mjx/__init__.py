@@ -1,19 +1,38 @@
 """salamander_mjx: a salamander robot crossing ground into mud, CPG + MJX + pure-JAX learning.
 
 Public API (used by notebooks, experiments and tests):
-  load_config, make_env, open_loop, sweep, as_controller, cpg (PARAM_NAMES, PAPER_GROUND, PAPER_MUD, to_action,
-  from_action, simulate), terrain, Config.
+  load_config, Config, make_env, SalamanderEnv   configuration and the Brax env
+  policy (Policy, load, fixed, by_terrain, actor) what drives the CPG in a rollout
+  open_loop, sweep, evaluate                      batched rollouts of one rollout engine (`rollout`)
+  training.train                                  a whole training run into a run directory
+  cpg (PARAM_NAMES, PAPER_GROUND, PAPER_MUD, to_action, from_action, simulate), terrain
 """
 
-from salamander_mjx import config, cpg, terrain
+from salamander_mjx import config, cpg, policy, terrain
 from salamander_mjx.config import Config, ConfigError, load_config
 from salamander_mjx.env import SalamanderEnv
-from salamander_mjx.controller import Controller, as_controller
+from salamander_mjx.evaluation import evaluate
+from salamander_mjx.policy import Policy
 from salamander_mjx.rollout import open_loop
 from salamander_mjx.sweeps import sweep
+from salamander_mjx import training  # noqa: E402  (after the modules it imports lazily)
 
-__all__ = ["Config", "ConfigError", "Controller", "SalamanderEnv", "as_controller", "config", "cpg", "load_config",
-           "make_env", "open_loop", "sweep", "terrain"]
+__all__ = [
+    "Config",
+    "ConfigError",
+    "Policy",
+    "SalamanderEnv",
+    "config",
+    "cpg",
+    "evaluate",
+    "load_config",
+    "make_env",
+    "open_loop",
+    "policy",
+    "sweep",
+    "terrain",
+    "training",
+]
 
 
 def make_env(cfg: Config | None = None) -> SalamanderEnv:

@@ -34,20 +34,52 @@ def _f(default, doc: str, lo=None, hi=None, lo_open=False, hi_open=False, choice
 class SimConfig:
     """Physics timing and MJX solver settings (static: changing them recompiles)."""
 
-    sim_dt: float = _f(0.005, "physics timestep [s]", 1e-4, 0.05)
-    ctrl_dt: float = _f(0.1, "control interval: one env step, one action [s]; a multiple of sim_dt", 1e-3, 5.0)
-    solver: str = _f("newton", "MuJoCo constraint solver", choices=("newton", "cg"))
-    iterations: int = _f(2, "constraint solver iterations (1 is needed for jax.grad; 1 is unstable for this robot in C MuJoCo)", 1, 100)
-    ls_iterations: int = _f(4, "solver line-search iterations", 1, 100)
-    integrator: str = _f("implicitfast", "MuJoCo integrator", choices=("implicitfast", "euler"))
-    cone: str = _f("elliptic", "friction cone; elliptic is stable at few solver iterations here, pyramidal "
-                   "is needed for jax.grad (elliptic gives NaN gradients at zero slip)",
-                   choices=("elliptic", "pyramidal"))
+    sim_dt: float = _f(
+        0.005,
+        "physics timestep [s]; 5 ms keeps the PD servos and soft mud contact stable with 2 solver iterations",
+        1e-4,
+        0.05,
+    )
+    ctrl_dt: float = _f(
+        1.0,
+        "control interval: one env step, one action [s]; a multiple of sim_dt. 1 s is about "
+        "one gait cycle, so each action's reward shows its gait (0.1 s steps learned nothing: "
+        "docs/learning.md)",
+        1e-3,
+        5.0,
+    )
+    solver: str = _f(
+        "newton",
+        "MuJoCo constraint solver; newton converges in the 2 iterations we can afford",
+        choices=("newton", "cg"),
+    )
+    iterations: int = _f(
+        2,
+        "constraint solver iterations (1 is needed for jax.grad; 1 is unstable for this robot in C MuJoCo)",
+        1,
+        100,
+    )
+    ls_iterations: int = _f(
+        4, "solver line-search iterations (fewer did not change the gait, more cost time)", 1, 100
+    )
+    integrator: str = _f(
+        "implicitfast",
+        "MuJoCo integrator; implicitfast integrates the joint damping implicitly "
+        "(stable at large mud damping)",
+        choices=("implicitfast", "euler"),
+    )
+    cone: str = _f(
+        "elliptic",
+        "friction cone; elliptic is stable at few solver iterations here, pyramidal "
+        "is needed for jax.grad (elliptic gives NaN gradients at zero slip)",
+        choices=("elliptic", "pyramidal"),
+    )
 
 
 @dataclasses.dataclass(frozen=True)
 class RobotConfig:
-    """Salamander geometry, masses and PD servo gains (docs/model.md has the full table)."""
+    """Salamander geometry, masses and PD servo gains (docs/model.md has the full table and the
+    reasons: a 135 cm, 4.3 kg robot that walks with Table 1's gait at the paper's speeds)."""
 
     link_mass: float = _f(0.5, "mass of each of the 7 body links [kg]", 0.0, 100.0, lo_open=True)
     limb_mass: float = _f(0.1, "mass of each of the 4 limbs [kg]", 0.0, 10.0, lo_open=True)
@@ -59,25 +91,36 @@ class RobotConfig:
     limb_kv: float = _f(0.3, "limb joint servo damping [N m s / rad]", 0.0, 1e3)
     limb_torque: float = _f(6.0, "limb joint torque limit [N m]", 0.0, 1e4, lo_open=True)
     armature: float = _f(0.002, "body joint armature (reflected rotor inertia) [kg m^2]", 0.0, 10.0)
-    limb_armature: float = _f(0.02, "limb joint armature (reflected inertia of the geared limb servo) [kg m^2]", 0.0, 10.0)
+    limb_armature: float = _f(
+        0.02, "limb joint armature (reflected inertia of the geared limb servo) [kg m^2]", 0.0, 10.0
+    )
     joint_damping: float = _f(0.05, "passive joint damping [N m s / rad]", 0.0, 100.0)
-    limb_motor_damping: float = _f(0.0, "the limb servos' back-EMF as extra passive limb-joint damping: with it an "
-                                   "unloaded limb turns at most limb_torque / this fast (a DC servo's torque-speed "
-                                   "line; 0: no speed limit) [N m s / rad]", 0.0, 100.0)
 
 
 @dataclasses.dataclass(frozen=True)
 class CPGConfig:
     """Drive saturation and integration of the Ijspeert (2007) CPG (docs: shared cpg.md)."""
 
-    body_d_low: float = _f(1.0, "body oscillators silent below this drive", 0.0, 10.0)
-    body_d_high: float = _f(5.0, "body oscillators silent above this drive", 0.0, 10.0)
-    limb_d_low: float = _f(1.0, "limb oscillators silent below this drive", 0.0, 10.0)
-    limb_d_high: float = _f(3.5, "limb oscillators silent above this drive (Ijspeert: 3; Table 1 walks at 3.01)", 0.0, 10.0)
-    saturation: str = _f("smooth", "gate rule outside [d_low, d_high]: smooth sigmoid or hard step",
-                         choices=("smooth", "hard"))
+    body_d_low: float = _f(1.0, "body oscillators silent below this drive (Ijspeert 2007)", 0.0, 10.0)
+    body_d_high: float = _f(5.0, "body oscillators silent above this drive (Ijspeert 2007)", 0.0, 10.0)
+    limb_d_low: float = _f(1.0, "limb oscillators silent below this drive (Ijspeert 2007)", 0.0, 10.0)
+    limb_d_high: float = _f(
+        3.5,
+        "limb oscillators silent above this drive (Ijspeert: 3; raised because Table 1 walks at 3.01)",
+        0.0,
+        10.0,
+    )
+    saturation: str = _f(
+        "smooth",
+        "gate rule outside [d_low, d_high]: smooth sigmoid (differentiable) or hard step",
+        choices=("smooth", "hard"),
+    )
     gate_width: float = _f(0.02, "width of the smooth saturation gate [drive units]", 0.0, 1.0, lo_open=True)
-    integrator: str = _f("rk4", "ODE integrator, one step per physics substep", choices=("rk4", "euler"))
+    integrator: str = _f(
+        "rk4",
+        "ODE integrator, one step per physics substep (rk4 matches a 0.1 ms reference)",
+        choices=("rk4", "euler"),
+    )
     limb_gain: float = _f(1.0, "g of eq. (8): limb setpoint = g * theta", 0.0, 10.0, lo_open=True)
 
 
@@ -85,95 +128,182 @@ class CPGConfig:
 class TerrainConfig:
     """Firm ground, then mud along +y (docs/terrain.md). Every field may differ per env."""
 
-    mud_start: float = _f(2.0, "distance from the start line where mud begins [m] (negative: start in mud)", -1000.0, 1000.0)
-    mud_end: float = _f(6.0, "distance from the start line where mud ends [m] (past the target)", -1000.0, 1000.0)
-    transition_width: float = _f(0.1, "length scale of the smooth ground-to-mud blend [m]", 0.0, 5.0, lo_open=True)
+    mud_start: float = _f(
+        2.0,
+        "distance from the start line where mud begins [m] (negative: start in mud); the paper's course",
+        -1000.0,
+        1000.0,
+    )
+    mud_end: float = _f(
+        6.0, "distance from the start line where mud ends [m] (past the target)", -1000.0, 1000.0
+    )
+    transition_width: float = _f(
+        0.1, "length scale of the smooth ground-to-mud blend [m]", 0.0, 5.0, lo_open=True
+    )
     ground_friction: float = _f(1.0, "Coulomb friction coefficient on firm ground [-]", 0.0, 5.0)
     mud_friction: float = _f(0.3, "Coulomb friction coefficient in mud [-]", 0.0, 5.0)
-    ground_stiffness: float = _f(2.0e4, "contact stiffness on firm ground (MuJoCo direct solref) [1/s^2]", 1.0, 1e7)
+    ground_stiffness: float = _f(
+        2.0e4, "contact stiffness on firm ground (MuJoCo direct solref) [1/s^2]", 1.0, 1e7
+    )
     ground_damping: float = _f(300.0, "contact damping on firm ground (direct solref) [1/s]", 0.0, 1e5)
-    mud_stiffness: float = _f(30.0, "contact stiffness in mud: lower = deeper, load-dependent sinkage [1/s^2]", 1.0, 1e7)
+    mud_stiffness: float = _f(
+        30.0, "contact stiffness in mud: lower = deeper, load-dependent sinkage [1/s^2]", 1.0, 1e7
+    )
     mud_damping: float = _f(15.0, "contact damping in mud (direct solref) [1/s]", 0.0, 1e5)
-    mud_limb_damping: float = _f(10.0, "resistance of mud to a limb sweeping through it, as joint damping (implicit) [N m s / rad]", 0.0, 1e3)
+    mud_limb_damping: float = _f(
+        10.0,
+        "resistance of mud to a limb sweeping through it, as joint damping (implicit) [N m s / rad]",
+        0.0,
+        1e3,
+    )
     mud_drag_normal: float = _f(80.0, "mud resistance across a body link (and vertical) [N s / m]", 0.0, 1e3)
     mud_drag_tangential: float = _f(25.0, "mud resistance along a body link [N s / m]", 0.0, 1e3)
     mud_drag_foot: float = _f(5.0, "isotropic mud resistance on each foot [N s / m]", 0.0, 1e3)
-    mud_depth: float = _f(0.04, "depth of the mud layer: parts lower than this feel drag [m]", 0.0, 1.0, lo_open=True)
+    mud_depth: float = _f(
+        0.04, "depth of the mud layer: parts lower than this feel drag [m]", 0.0, 1.0, lo_open=True
+    )
 
 
 @dataclasses.dataclass(frozen=True)
 class TaskConfig:
     """Course, target and episode end conditions (Sect. 3.3, 4)."""
 
-    target_distance: float = _f(4.0, "target on +y this far from the start line [m]", 0.1, 1000.0)
-    course_half_width: float = _f(2.5, "episode ends if |x| of the girdle midpoint exceeds this [m] (the paper has no "
-                                  "side limit; 2.5 m keeps a 35 deg heading error on a 4 m course)", 0.1, 100.0)
-    behind_limit: float = _f(1.0, "episode ends if the robot goes this far behind the start line [m]", 0.0, 100.0)
-    reward: str = _f("eq11", "per-step reward [m/s]. eq11: V cos(delta) - V |sin(delta)| of the girdle velocity over the "
-                     "control step (the paper's eq. 11); progress: (dy - d|x|) / dt, forward speed minus the rate of moving "
-                     "away from the centre line (its sum telescopes to y - |x|, so sway within a gait cycle cancels); "
-                     "progress_com: the same of the robot's centre of mass (a change of body shape does not pay)",
-                     choices=("eq11", "progress", "progress_com"))
+    target_distance: float = _f(
+        4.0, "target on +y this far from the start line [m] (the paper's 4 m)", 0.1, 1000.0
+    )
+    course_half_width: float = _f(
+        2.5,
+        "episode ends if |x| of the girdle midpoint exceeds this [m] (the paper has "
+        "no side limit; 2.5 m keeps a 35 deg heading error on a 4 m course)",
+        0.1,
+        100.0,
+    )
+    behind_limit: float = _f(
+        1.0, "episode ends if the robot goes this far behind the start line [m]", 0.0, 100.0
+    )
+    reward: str = _f(
+        "progress",
+        "per-step reward [m/s]. progress: (dy - d|x|) / dt, forward speed minus the rate "
+        "of moving away from the centre line (its sum telescopes to y - |x|, so sway within a gait "
+        "cycle cancels; eq11 charges it at every step and learned less); eq11: V cos(delta) - "
+        "V |sin(delta)| of the girdle velocity over the control step (the paper's eq. 11)",
+        choices=("progress", "eq11"),
+    )
     episode_length_s: float = _f(60.0, "time limit of an episode (truncation, not termination) [s]", 0.1, 1e5)
-    reset_phase_noise: float = _f(0.0, "each oscillator's initial phase is shifted by U(-this, this) at every reset, drawn from the env's key "
-                                  "(0: deterministic start; pi: uniform) [rad]", 0.0, 3.1416)
-    max_speed: float = _f(50.0, "any |qvel| above this, in any substep, counts as an exploding state [rad/s or m/s]",
-                          1.0, 1e6)
-    max_girdle_speed: float = _f(3.0, "a girdle-midpoint displacement faster than this over one control step counts as "
-                                 "an exploding state (the robot walks at < 0.5 m/s) [m/s]", 0.01, 1e6)
+    reset_phase_noise: float = _f(
+        3.1416,
+        "each oscillator's initial phase is shifted by U(-this, this) at every "
+        "reset, drawn from the env's key (pi: uniform, every episode differs; 0: one "
+        "deterministic start) [rad]",
+        0.0,
+        3.1416,
+    )
+    max_speed: float = _f(
+        50.0, "any |qvel| above this, in any substep, counts as an exploding state [rad/s or m/s]", 1.0, 1e6
+    )
+    max_girdle_speed: float = _f(
+        3.0,
+        "a girdle-midpoint displacement faster than this over one control step counts "
+        "as an exploding state (the robot walks at < 0.5 m/s) [m/s]",
+        0.01,
+        1e6,
+    )
 
 
 @dataclasses.dataclass(frozen=True)
 class DDPGConfig:
-    """DDPG hyper-parameters (Sect. 3.2, 3.4 of the paper)."""
+    """DDPG hyper-parameters (Sect. 3.2, 3.4 of the paper; docs/learning.md has each departure's
+    measured effect). `--config paper` restores the paper's values."""
 
-    actor_lr: float = _f(1e-4, "actor Adam learning rate", 0.0, 1.0, lo_open=True)
-    critic_lr: float = _f(1e-3, "critic Adam learning rate", 0.0, 1.0, lo_open=True)
-    gamma: float = _f(0.99, "discount factor", 0.0, 1.0, hi_open=True)
-    tau: float = _f(1e-3, "soft target update rate", 0.0, 1.0, lo_open=True)
-    batch_size: int = _f(256, "minibatch size per gradient update (paper: 64)", 1, 1 << 20)
-    replay_capacity: int = _f(1_000_000, "replay buffer capacity [transitions]", 1, 1 << 30)
-    updates_per_step: int = _f(4, "gradient updates per batched env step", 0, 1024)
-    warmup_steps: int = _f(5, "batched env steps collected before the first update", 0, 1 << 30)
-    anchor_weight: float = _f(0.0, "weight of the actor's pull towards its pre-trained outputs, lambda * sum_i "
-                              "(mu_i - mu0_i)^2 (0: plain DDPG)", 0.0, 1e3)
-    anchor_ground_factor: float = _f(1.0, "the anchor weight on firm-ground states is anchor_weight x this (the "
-                                     "pre-training's labels are the firm-ground gait; 1: the same pull everywhere)",
-                                     0.0, 1e3)
-    smooth_weight: float = _f(0.0, "weight lambda_T of the actor's temporal smoothness, lambda_T * sum_i (mu_i(s) - "
-                              "mu_i(s'))^2 over replayed transitions (CAPS; 0: off)", 0.0, 1e3)
-    critics: int = _f(1, "critics: 1 (DDPG) or 2 (a pair; TD targets use the smaller target Q, clipped "
-                      "double-Q as in TD3)", choices=(1, 2))
-    n_step: int = _f(1, "steps summed into each replayed transition's return (1: the one-step target of eq. 9; "
-                     "n > 1: n-step returns, bootstrapped with gamma^n)", 1, 1000)
-    critic_warmup_updates: int = _f(0, "gradient updates that train only the critic; the actor keeps its pre-trained "
-                                    "weights until then", 0, 1 << 30)
-    policy_delay: int = _f(1, "after the warm-up, the actor and its target learn on every policy_delay-th update only "
-                           "(1: every update, DDPG; 2: TD3's delayed policy updates, the target critic then moves with them too); "
-                           "the critic learns on all", 1, 1 << 20)
-    critic_state: str = _f("observation", "what the critic sees besides the action: observation (the actor's 7-d "
-                           "state, DDPG as in the paper) or privileged (asymmetric actor-critic: the 7-d state and "
-                           "SalamanderEnv.CRITIC_FEATURES, i.e. orientation, height, limb lag, CPG amplitudes and time "
-                           "left, which the returns depend on and the paper's state hides; the actor still sees 7)",
-                           choices=("observation", "privileged"))
-    noise_mu: float = _f(0.3, "OU noise mean on the drive (eq. 12) [drive units]", -10.0, 10.0)
-    noise_beta: float = _f(0.5, "OU mean-reversion rate on the drive [1/s]", 0.0, 100.0)
-    noise_sigma: float = _f(0.1, "OU volatility on the drive [drive units / sqrt(s)]", 0.0, 10.0)
-    noise_sigma_other: float = _f(0.0, "OU volatility on the other 25 normalized actions [1 / sqrt(s)]", 0.0, 10.0)
+    actor_lr: float = _f(1e-4, "actor Adam learning rate (paper)", 0.0, 1.0, lo_open=True)
+    critic_lr: float = _f(1e-3, "critic Adam learning rate (paper)", 0.0, 1.0, lo_open=True)
+    gamma: float = _f(
+        0.9,
+        "discount factor per control step: a 10 s horizon at 1 s steps (paper: 0.99 at its shorter steps)",
+        0.0,
+        1.0,
+        hi_open=True,
+    )
+    tau: float = _f(
+        5e-3,
+        "soft target update rate (paper: 1e-3; 5e-3 lets the targets follow 256 updates per step)",
+        0.0,
+        1.0,
+        lo_open=True,
+    )
+    batch_size: int = _f(
+        256, "minibatch size per gradient update (paper: 64; 256 uses the 2 cores better)", 1, 1 << 20
+    )
+    replay_capacity: int = _f(1_000_000, "replay buffer capacity [transitions] (paper)", 1, 1 << 30)
+    updates_per_step: int = _f(
+        256,
+        "gradient updates per batched env step: the critic is update-limited (success 0.64 vs 0.30 at 128)",
+        0,
+        1024,
+    )
+    warmup_steps: int = _f(
+        5,
+        "batched env steps collected before the first update (fills the replay with "
+        "5 x num_envs transitions)",
+        0,
+        1 << 30,
+    )
+    anchor_weight: float = _f(
+        0.25,
+        "weight of the actor's pull towards its pre-trained outputs, lambda * sum_i "
+        "(mu_i - mu0_i)^2 (0: plain DDPG; keeps the 25 parameters the critic knows little "
+        "about from drifting)",
+        0.0,
+        1e3,
+    )
+    critics: int = _f(
+        2,
+        "critics: 1 (DDPG) or 2 (a pair; TD targets use the smaller target Q, clipped "
+        "double-Q as in TD3: 0.30 vs 0.23 success)",
+        choices=(1, 2),
+    )
+    critic_warmup_updates: int = _f(
+        2560,
+        "gradient updates that train only the critic; the actor keeps its "
+        "pre-trained weights until then (the first 10 env steps at the default)",
+        0,
+        1 << 30,
+    )
+    noise_mu: float = _f(0.0, "OU noise mean on the drive (eq. 12; paper 0.3) [drive units]", -10.0, 10.0)
+    noise_beta: float = _f(
+        0.02,
+        "OU mean-reversion rate on the drive (paper 0.5; 0.02 holds a gait ~50 s, long "
+        "enough for its 1 s reward to show it) [1/s]",
+        0.0,
+        100.0,
+    )
+    noise_sigma: float = _f(0.1, "OU volatility on the drive (paper) [drive units / sqrt(s)]", 0.0, 10.0)
+    noise_sigma_other: float = _f(
+        0.02,
+        "OU volatility on the other 25 normalized actions (paper: 0, no exploration there) [1 / sqrt(s)]",
+        0.0,
+        10.0,
+    )
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """Training-loop sizes (static: they change shapes) and schedule."""
 
-    num_envs: int = _f(1024, "parallel salamanders", 1, 1 << 20)
-    total_env_steps: int = _f(600_000, "env steps summed over all envs", 1, 1 << 40)
-    steps_per_chunk: int = _f(20, "batched env steps per jitted training chunk", 1, 100_000)
-    reset_y_max: float = _f(0.0, "training episodes start at y ~ U(0, reset_y_max) on the centre line, at rest (0: "
-                            "all at the start line, as in the paper; evaluation always starts there) [m]", 0.0, 1e3)
-    checkpoint_every: int = _f(10, "chunks between checkpoints", 1, 1 << 30)
+    num_envs: int = _f(1024, "parallel salamanders (a multiple of the device count)", 1, 1 << 20)
+    total_env_steps: int = _f(
+        81_920, "env steps summed over all envs (80 batched steps of 1 s at the default)", 1, 1 << 40
+    )
+    steps_per_chunk: int = _f(
+        1,
+        "batched env steps per jitted training chunk: the progress bar, the log and a "
+        "SIGTERM see the run once per chunk (~12 s at the default)",
+        1,
+        100_000,
+    )
+    checkpoint_every: int = _f(20, "chunks between checkpoints (and at the end and on SIGTERM)", 1, 1 << 30)
     pretrain_samples: int = _f(2000, "supervised pre-training states (Sect. 3.1)", 1, 1 << 24)
-    pretrain_epochs: int = _f(100, "supervised pre-training epochs", 0, 100_000)
+    pretrain_epochs: int = _f(100, "supervised pre-training epochs (MSE reaches ~1e-5)", 0, 100_000)
     pretrain_batch: int = _f(64, "supervised pre-training minibatch", 1, 1 << 20)
     pretrain_lr: float = _f(1e-3, "supervised pre-training Adam learning rate", 0.0, 1.0, lo_open=True)
     eval_episodes: int = _f(64, "evaluation episodes from the start line (deterministic policy)", 1, 1 << 20)
@@ -181,7 +311,8 @@ class TrainConfig:
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """The whole configuration of a salamander_mjx run."""
+    """The whole configuration of a salamander_mjx run. The field defaults are the default run
+    (`load_config("default")`); presets in configs/ override some of them."""
 
     sim: SimConfig = dataclasses.field(default_factory=SimConfig)
     robot: RobotConfig = dataclasses.field(default_factory=RobotConfig)
@@ -254,7 +385,8 @@ def _build(cls, data: dict, prefix: str):
             did = f'; did you mean "{prefix}{hint[0]}"?' if hint else ""
             raise ConfigError(
                 f"unknown config key {prefix}{key!r}{did} allowed keys under "
-                f"{prefix.rstrip('.') or 'the top level'}: {', '.join(fields)}")
+                f"{prefix.rstrip('.') or 'the top level'}: {', '.join(fields)}"
+            )
     kwargs = {}
     for name, f in fields.items():
         ftype = _field_type(f)
@@ -262,7 +394,10 @@ def _build(cls, data: dict, prefix: str):
             if ftype is None:  # a nested section
                 kwargs[name] = _build(f.default_factory, data[name], f"{prefix}{name}.")
             else:
-                kwargs[name] = _check_value(prefix + name, data[name], ftype, f.metadata)
+                value = data[name]
+                if isinstance(value, str) and ftype in (float, int, bool):  # YAML 1.1 reads 1e-4 as a string
+                    value = parse_value(prefix + name, value, ftype)
+                kwargs[name] = _check_value(prefix + name, value, ftype, f.metadata)
     return cls(**kwargs)
 
 
@@ -271,18 +406,22 @@ def _cross_checks(cfg: Config) -> None:
     ratio = s.ctrl_dt / s.sim_dt
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
         raise ConfigError(
-            f"sim.ctrl_dt={s.ctrl_dt!r}: must be a whole multiple (>= 1) of sim.sim_dt={s.sim_dt!r}")
+            f"sim.ctrl_dt={s.ctrl_dt!r}: must be a whole multiple (>= 1) of sim.sim_dt={s.sim_dt!r}"
+        )
     if t.mud_end <= t.mud_start:
-        raise ConfigError(f"terrain.mud_end={t.mud_end!r}: must be greater than terrain.mud_start={t.mud_start!r}")
+        raise ConfigError(
+            f"terrain.mud_end={t.mud_end!r}: must be greater than terrain.mud_start={t.mud_start!r}"
+        )
     if cfg.ddpg.batch_size > cfg.ddpg.replay_capacity:
-        raise ConfigError(f"ddpg.batch_size={cfg.ddpg.batch_size!r}: must not exceed ddpg.replay_capacity="
-                          f"{cfg.ddpg.replay_capacity!r}")
+        raise ConfigError(
+            f"ddpg.batch_size={cfg.ddpg.batch_size!r}: must not exceed ddpg.replay_capacity="
+            f"{cfg.ddpg.replay_capacity!r}"
+        )
     if cfg.train.num_envs > cfg.ddpg.replay_capacity:
-        raise ConfigError(f"train.num_envs={cfg.train.num_envs!r}: must not exceed ddpg.replay_capacity="
-                          f"{cfg.ddpg.replay_capacity!r} (one batched step is inserted at once)")
-    if cfg.train.reset_y_max >= cfg.task.target_distance:
-        raise ConfigError(f"train.reset_y_max={cfg.train.reset_y_max!r}: must be less than task.target_distance="
-                          f"{cfg.task.target_distance!r} (a start past the target ends at once)")
+        raise ConfigError(
+            f"train.num_envs={cfg.train.num_envs!r}: must not exceed ddpg.replay_capacity="
+            f"{cfg.ddpg.replay_capacity!r} (one batched step is inserted at once)"
+        )
     for part in ("body", "limb"):
         lo, hi = getattr(c, f"{part}_d_low"), getattr(c, f"{part}_d_high")
         if hi <= lo:
@@ -301,23 +440,46 @@ def from_dict(data: dict) -> Config:
     return cfg
 
 
-def _parse_override(text: str) -> tuple[list[str], Any]:
-    if "=" not in text:
-        raise ConfigError(f"override {text!r}: expected the form section.field=value")
-    key, raw = text.split("=", 1)
-    key = key.strip()
+def parse_value(name: str, raw: str, ftype) -> Any:
+    """An override's text as the field's type, read as a user writes it: floats `1e-4`, `3E2`, `.5`,
+    `-2`, `inf`; ints `-2`, `300`, `1_000` (and `1e6` when it is a whole number); bools `true`,
+    `false`, `yes`, `no`, `1`, `0`; strings as written. Raises ConfigError naming the field."""
+    text = raw.strip()
     try:
-        value = yaml.safe_load(raw) if raw.strip() != "" else None
-    except yaml.YAMLError as e:
-        raise ConfigError(f"override {text!r}: value {raw!r} is not valid YAML ({e})") from None
-    return key.split("."), value
+        if ftype is float:
+            return float(text)
+        if ftype is int:
+            try:
+                return int(text)
+            except ValueError:
+                v = float(text)
+                if not v.is_integer():
+                    raise ValueError from None
+                return int(v)
+        if ftype is bool:
+            low = text.lower()
+            if low in ("true", "yes", "on", "1"):
+                return True
+            if low in ("false", "no", "off", "0"):
+                return False
+            raise ValueError
+    except (ValueError, OverflowError):
+        allowed = "true or false" if ftype is bool else f"a {ftype.__name__}"
+        raise ConfigError(
+            f"{name}={text!r}: not a number of type {ftype.__name__}; allowed: {allowed}"
+        ) from None
+    return text
 
 
 def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
-    """Apply `a.b=value` strings to a nested dict (values parsed as YAML scalars)."""
+    """Apply `a.b=value` strings to a nested dict; each value is parsed as its field's type
+    (`parse_value`), then validated with the rest by `from_dict`."""
     data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
     for text in overrides:
-        path, value = _parse_override(text)
+        if "=" not in text:
+            raise ConfigError(f"override {text!r}: expected the form section.field=value")
+        key, raw = text.split("=", 1)
+        path = key.strip().split(".")
         node, cls, prefix = data, Config, ""
         for depth, part in enumerate(path):
             fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -329,21 +491,25 @@ def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
             last = depth == len(path) - 1
             if _field_type(f) is None:  # section
                 if last:
-                    raise ConfigError(f"override {text!r}: {prefix}{part} is a section, name one of its fields")
+                    raise ConfigError(
+                        f"override {text!r}: {prefix}{part} is a section, name one of its fields"
+                    )
                 node = node.setdefault(part, {})
                 cls, prefix = f.default_factory, f"{prefix}{part}."
             else:
                 if not last:
                     raise ConfigError(f"override {text!r}: {prefix}{part} is a field, not a section")
-                node[part] = value
+                node[part] = parse_value(prefix + part, raw, _field_type(f))
     return data
 
 
 def load_config(name: str = "default", overrides: Sequence[str] = ()) -> Config:
     """Load preset `configs/<name>.yaml` (or a path to a YAML file) and apply dotted overrides.
+    "default" is the field defaults of `Config` (the one source of defaults); a preset file
+    overrides some of them.
 
     Args:
-      name: preset name in `configs/` or a path to a YAML file.
+      name: "default", a preset name in `configs/` or a path to a YAML file.
       overrides: strings like "terrain.mud_friction=0.3".
     Returns:
       The validated, frozen `Config`.
@@ -353,8 +519,10 @@ def load_config(name: str = "default", overrides: Sequence[str] = ()) -> Config:
     path = pathlib.Path(name)
     if not path.suffix:
         path = CONFIG_DIR / f"{name}.yaml"
+    if not path.is_file() and name == "default":
+        return from_dict(apply_overrides({}, list(overrides)))
     if not path.is_file():
-        presets = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+        presets = sorted({"default", *(p.stem for p in CONFIG_DIR.glob("*.yaml"))})
         raise ConfigError(f"config {name!r}: no such preset or file; presets: {', '.join(presets)}")
     data = yaml.safe_load(path.read_text()) or {}
     data = apply_overrides(data, list(overrides))

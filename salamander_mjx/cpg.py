@@ -38,28 +38,99 @@ N_PARAMS = 26
 TWO_PI = 2.0 * np.pi
 
 PARAM_NAMES: tuple[str, ...] = (
-    "eps_1", "eps_2", "eps_3", "eps_4", "eps_5", "eps_6",
-    "rho", "drive",
-    "body_cv1", "body_cv0", "limb_cv1", "limb_cv0",
-    "body_cR1", "body_cR0", "limb_cR1", "limb_cR0",
-    "w_body_down", "phi_body_down", "w_body_up", "phi_body_up",
-    "w_contralateral", "phi_contralateral", "w_limb_to_body", "phi_limb_to_body",
-    "w_within_limb", "phi_within_limb",
+    "eps_1",
+    "eps_2",
+    "eps_3",
+    "eps_4",
+    "eps_5",
+    "eps_6",
+    "rho",
+    "drive",
+    "body_cv1",
+    "body_cv0",
+    "limb_cv1",
+    "limb_cv0",
+    "body_cR1",
+    "body_cR0",
+    "limb_cR1",
+    "limb_cR0",
+    "w_body_down",
+    "phi_body_down",
+    "w_body_up",
+    "phi_body_up",
+    "w_contralateral",
+    "phi_contralateral",
+    "w_limb_to_body",
+    "phi_limb_to_body",
+    "w_within_limb",
+    "phi_within_limb",
 )
 """The 26 CPG parameters in Table 1 order."""
 
-PAPER_GROUND = np.array([
-    0.500, 0.600, 0.700, 0.799, 0.899, 1.00, 19.995, 3.01,
-    0.199, 0.301, 0.199, 0.0, 0.065, 0.196, 0.1305, 0.1306,
-    10.00, -0.7833, 9.998, 0.784, 10.001, 3.137, 30.006, 3.135, 10.001, 3.136,
-], dtype=np.float32)
+PAPER_GROUND = np.array(
+    [
+        0.500,
+        0.600,
+        0.700,
+        0.799,
+        0.899,
+        1.00,
+        19.995,
+        3.01,
+        0.199,
+        0.301,
+        0.199,
+        0.0,
+        0.065,
+        0.196,
+        0.1305,
+        0.1306,
+        10.00,
+        -0.7833,
+        9.998,
+        0.784,
+        10.001,
+        3.137,
+        30.006,
+        3.135,
+        10.001,
+        3.136,
+    ],
+    dtype=np.float32,
+)
 """Table 1, firm-ground column, physical units."""
 
-PAPER_MUD = np.array([
-    0.524, 0.627, 0.732, 0.837, 0.942, 1.04, 20.96, 2.49,
-    0.21, 0.314, 0.19, 0.0, 0.068, 0.205, 0.128, 0.128,
-    10.47, -0.675, 10.3, 0.7, 10.3, 3.137, 31.33, 3.10, 10.461, 2.76,
-], dtype=np.float32)
+PAPER_MUD = np.array(
+    [
+        0.524,
+        0.627,
+        0.732,
+        0.837,
+        0.942,
+        1.04,
+        20.96,
+        2.49,
+        0.21,
+        0.314,
+        0.19,
+        0.0,
+        0.068,
+        0.205,
+        0.128,
+        0.128,
+        10.47,
+        -0.675,
+        10.3,
+        0.7,
+        10.3,
+        3.137,
+        31.33,
+        3.10,
+        10.461,
+        2.76,
+    ],
+    dtype=np.float32,
+)
 """Table 1, mud column, physical units."""
 
 # Physical range of each parameter; the action a in [-1, 1] maps affinely onto [low, high].
@@ -68,15 +139,24 @@ _RANGES = {
     **{f"eps_{k}": (0.0, 1.5) for k in range(1, 7)},  # body amplitude gain [rad / osc. unit]
     "rho": (5.0, 40.0),  # amplitude convergence rate [1/s]
     "drive": (0.5, 5.5),  # drive d [-]; body saturates outside [1, 5], limbs outside [1, 3.5]
-    "body_cv1": (0.0, 0.4), "body_cv0": (0.0, 0.6),  # nu = c1 d + c0 [Hz]
-    "limb_cv1": (0.0, 0.4), "limb_cv0": (-0.2, 0.4),
-    "body_cR1": (0.0, 0.15), "body_cR0": (0.0, 0.4),  # R = c1 d + c0 [-]
-    "limb_cR1": (0.0, 0.3), "limb_cR0": (0.0, 0.3),
-    "w_body_down": (0.0, 20.0), "phi_body_down": (-np.pi, np.pi),  # [1/s], [rad]
-    "w_body_up": (0.0, 20.0), "phi_body_up": (-np.pi, np.pi),
-    "w_contralateral": (0.0, 20.0), "phi_contralateral": (-np.pi, np.pi),
-    "w_limb_to_body": (0.0, 60.0), "phi_limb_to_body": (-np.pi, np.pi),
-    "w_within_limb": (0.0, 20.0), "phi_within_limb": (-np.pi, np.pi),
+    "body_cv1": (0.0, 0.4),
+    "body_cv0": (0.0, 0.6),  # nu = c1 d + c0 [Hz]
+    "limb_cv1": (0.0, 0.4),
+    "limb_cv0": (-0.2, 0.4),
+    "body_cR1": (0.0, 0.15),
+    "body_cR0": (0.0, 0.4),  # R = c1 d + c0 [-]
+    "limb_cR1": (0.0, 0.3),
+    "limb_cR0": (0.0, 0.3),
+    "w_body_down": (0.0, 20.0),
+    "phi_body_down": (-np.pi, np.pi),  # [1/s], [rad]
+    "w_body_up": (0.0, 20.0),
+    "phi_body_up": (-np.pi, np.pi),
+    "w_contralateral": (0.0, 20.0),
+    "phi_contralateral": (-np.pi, np.pi),
+    "w_limb_to_body": (0.0, 60.0),
+    "phi_limb_to_body": (-np.pi, np.pi),
+    "w_within_limb": (0.0, 20.0),
+    "phi_within_limb": (-np.pi, np.pi),
 }
 PARAM_LOW = np.array([_RANGES[n][0] for n in PARAM_NAMES], dtype=np.float32)
 PARAM_HIGH = np.array([_RANGES[n][1] for n in PARAM_NAMES], dtype=np.float32)
@@ -193,8 +273,7 @@ def step(u: Unpacked, s: CPGState, dt: float, integrator: str = "rk4") -> CPGSta
         k2 = derivative(u, add(s, k1, 0.5 * dt))
         k3 = derivative(u, add(s, k2, 0.5 * dt))
         k4 = derivative(u, add(s, k3, dt))
-        out = CPGState(*(x + dt / 6.0 * (a + 2 * b + 2 * c + e)
-                         for x, a, b, c, e in zip(s, k1, k2, k3, k4)))
+        out = CPGState(*(x + dt / 6.0 * (a + 2 * b + 2 * c + e) for x, a, b, c, e in zip(s, k1, k2, k3, k4)))
     return out._replace(phase=jnp.mod(out.phase, TWO_PI))
 
 

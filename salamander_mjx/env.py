@@ -1,23 +1,32 @@
 """The salamander Brax env: CPG ODE, PD servos, MJX contact physics and mud in one jitted step.
 
-Observation [7]: one-hot terrain under the girdle midpoint (3: ground, mud, unused), then x, y
-[m] and vx, vy [m/s] of the girdle midpoint (velocity averaged over the control interval).
-Action [26]: the CPG parameters of Table 1 normalized to [-1, 1] (`cpg.from_action`).
-Reward (`task.reward`, see `task_reward`): "eq11", the paper's r = V cos(delta) - V |sin(delta)|, V
-the speed of the girdle midpoint and delta the angle between its direction of motion and the
-start-to-target direction (+y); or "progress", forward speed minus the rate of moving away from
-the centre line (the default preset's choice, docs/learning.md says why); or "progress_com", the
-same measured on the whole robot's centre of mass instead of the girdle midpoint.
+This module owns the env's schema; nothing outside it indexes an observation by number:
+  observation [7]  one-hot terrain under the girdle midpoint (3: ground, mud, unused), then x, y [m]
+                   and vx, vy [m/s] of the girdle midpoint (velocity averaged over the control
+                   interval). Read it with `on_ground`, `in_mud`, `girdle_xy`, `girdle_y`,
+                   `girdle_velocity`.
+  action [26]      the CPG parameters of Table 1 normalized to [-1, 1] (`ACTION_SPEC`,
+                   `cpg.from_action`).
+  outcome          `info["outcome"]`, an int32 code of `OUTCOMES` set on the step that ends an
+                   episode (0 while it runs): bad_state > reached > left_side > behind > time_limit
+                   when several hold at once.
+  metrics          progress (girdle y [m]), speed [m/s], in_mud (0/1), drive (the CPG drive in
+                   force), uprightness (`SalamanderEnv.uprightness`).
+Reward (`task.reward`, see `task_reward`): "progress" (default), forward speed minus the rate of
+moving away from the centre line; or "eq11", the paper's r = V cos(delta) - V |sin(delta)|.
 
 `step` never leaves a non-finite value in an observation or reward: an env whose physics or CPG
 state becomes non-finite or explodes (|qvel| > task.max_speed in any substep, or the girdle
-moving faster than task.max_girdle_speed) is flagged (`info["bad_state"]`),
-terminated and reset in place to the initial state; the other envs are untouched. Ordinary ends
-(target reached, left the course, time limit) set `done` and are reset by the caller (trainer or
-Brax wrapper), as in Brax; the time limit is reported as `info["truncation"]`, not termination.
+moving faster than task.max_girdle_speed) ends with outcome bad_state and is reset in place to
+the initial state; the other envs are untouched. Ordinary ends (target reached, left the course,
+time limit) set `done`; `reset_done` restarts finished envs (the trainer's auto-reset), and
+rollouts that record whole episodes simply keep stepping and read the outcome of the first end.
+The time limit is reported as `info["truncation"]`, not termination.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -30,15 +39,74 @@ from salamander_mjx import constants as C
 from salamander_mjx import cpg, robot, terrain
 from salamander_mjx.config import Config, load_config
 
+# ----- observation schema ------------------------------------------------------------------
 OBS_SIZE = 7
-CRITIC_FEATURES = ("up_shoulder", "up_hip", "girdle_height", "limb_lag", "body_amplitude", "limb_amplitude",
-                   "time_left")
-"""What `SalamanderEnv.critic_features` returns, in order (ddpg.critic_state=privileged)."""
+_GROUND, _MUD = 0, 1  # terrain one-hot slots (a third, unused kind follows)
+_XY = slice(3, 5)
+_VEL = slice(5, 7)
+
+
+def make_observation(kind: jax.Array, xy: jax.Array, vel: jax.Array) -> jax.Array:
+    """Observation [7] from the terrain kind (int, 0 ground / 1 mud), girdle xy [2] and velocity [2]."""
+    onehot = jax.nn.one_hot(kind, 3, dtype=jnp.float32)
+    return jnp.concatenate([onehot, xy, vel]).astype(jnp.float32)
+
+
+def on_ground(obs: jax.Array) -> jax.Array:
+    """[..] bool: the girdle midpoint is on firm ground (obs [.., 7])."""
+    return obs[..., _GROUND] > 0.5
+
+
+def in_mud(obs: jax.Array) -> jax.Array:
+    """[..] bool: the girdle midpoint is in mud (obs [.., 7])."""
+    return obs[..., _MUD] > 0.5
+
+
+def girdle_xy(obs: jax.Array) -> jax.Array:
+    """[.., 2] girdle-midpoint position [m]."""
+    return obs[..., _XY]
+
+
+def girdle_y(obs: jax.Array) -> jax.Array:
+    """[..] girdle-midpoint distance along the course (+y) [m]."""
+    return obs[..., _XY.start + 1]
+
+
+def girdle_velocity(obs: jax.Array) -> jax.Array:
+    """[.., 2] girdle-midpoint velocity over the last control interval [m/s]."""
+    return obs[..., _VEL]
+
+
+# ----- episode outcomes ---------------------------------------------------------------------
+OUTCOMES = ("running", "reached", "left_side", "behind", "bad_state", "time_limit")
+"""`info["outcome"]` codes, by index: reached the target line; left the course sideways (|x| >
+task.course_half_width); fell behind the start (y < -task.behind_limit); exploding physics
+(reset in place); hit the time limit."""
+RUNNING, REACHED, LEFT_SIDE, BEHIND, BAD_STATE, TIME_LIMIT = range(len(OUTCOMES))
+
+
+# ----- action schema ------------------------------------------------------------------------
+class ActionSpec(NamedTuple):
+    """What the agent needs to know of the action: names, physical ranges, output heads."""
+
+    names: tuple  # the 26 CPG parameters, Table 1 order
+    low: np.ndarray  # [26] physical value at action -1
+    high: np.ndarray  # [26] physical value at action +1
+    tanh_heads: np.ndarray  # [26] bool: tanh output head (angle scalings eps_k); the rest sigmoid
+    exploration: int  # the action the OU noise of ddpg.noise_mu / noise_sigma acts on (the drive)
+
+
+ACTION_SPEC = ActionSpec(
+    cpg.PARAM_NAMES,
+    cpg.PARAM_LOW,
+    cpg.PARAM_HIGH,
+    np.array([n.startswith("eps_") for n in cpg.PARAM_NAMES]),
+    cpg.PARAM_NAMES.index("drive"),
+)
 
 
 def task_reward(kind: str, xy: jax.Array, prev_xy: jax.Array, dt: float) -> jax.Array:
-    """Reward of one control step [m/s] from a point of the robot before and after it [2] (m): the
-    girdle midpoint, or for "progress_com" the whole robot's centre of mass.
+    """Reward of one control step [m/s] from the girdle midpoint before and after it [2] (m).
 
     "eq11": V cos(delta) - V |sin(delta)| with V the speed and delta the angle between the step's
       velocity and the target direction +y (the paper's eq. 11) = v_y - |v_x|.
@@ -46,17 +114,13 @@ def task_reward(kind: str, xy: jax.Array, prev_xy: jax.Array, dt: float) -> jax.
       line x = 0. Over an episode it sums to (y - |x|) at the end minus at the start (divided by
       dt), so the lateral sway of the girdles within a gait cycle cancels instead of costing
       |v_x| at every step; a robot walking straight along the centre line gets the same as eq11.
-    "progress_com": the "progress" formula applied to the centre of mass. A change of body shape
-      (e.g. of the phase biases) moves the girdle midpoint relative to the rest of the robot at
-      once, which "progress" pays as if it were locomotion; the centre of mass moves only under
-      the external (contact and mud) forces.
     """
     if kind == "eq11":
         vel = (xy - prev_xy) / dt
         return vel[1] - jnp.abs(vel[0])
-    if kind in ("progress", "progress_com"):
+    if kind == "progress":
         return ((xy[1] - prev_xy[1]) - (jnp.abs(xy[0]) - jnp.abs(prev_xy[0]))) / dt
-    raise ValueError(f"task.reward={kind!r}: allowed: 'eq11', 'progress', 'progress_com'")
+    raise ValueError(f"task.reward={kind!r}: allowed: 'progress', 'eq11'")
 
 
 class SalamanderEnv(Env):
@@ -106,20 +170,21 @@ class SalamanderEnv(Env):
         """Control interval [s]."""
         return self.ctrl_dt
 
-    def reset(self, rng: jax.Array, terrain_params: terrain.TerrainParams | None = None,
-              start_y: jax.Array | None = None) -> State:
+    @property
+    def action_spec(self) -> ActionSpec:
+        """Names, physical ranges and output heads of the 26 actions."""
+        return ACTION_SPEC
+
+    def reset(self, rng: jax.Array, terrain_params: terrain.TerrainParams | None = None) -> State:
         """Initial state at the start line: the robot at rest, the CPG phases shifted at random by
         up to `task.reset_phase_noise` (from `rng`; 0 gives the same start every time).
 
         Args:
           rng: PRNG key.
           terrain_params: this env's terrain (default: from the config).
-          start_y: if given, the robot starts this far along the course instead [m] (scalar; the
-            whole robot translated along +y, at rest; the target stays at y = target_distance).
-            The trainer's `train.reset_y_max` uses it; evaluation always starts at the line.
         """
         tp = self.terrain_default if terrain_params is None else terrain_params
-        data = self._init_data if start_y is None else self._translated_y(self._init_data, start_y)
+        data = self._init_data
         xy = self._girdle_xy(data)
         k_next, k_phase = jax.random.split(rng)
         cs = cpg.initial_state()
@@ -136,30 +201,46 @@ class SalamanderEnv(Env):
             "truncation": jnp.float32(0.0),
             "reached": jnp.float32(0.0),
             "bad_state": jnp.float32(0.0),
+            "outcome": jnp.int32(RUNNING),
             "rng": k_next,  # the next reset of this env draws from here
         }
         obs = self._obs(tp, xy, jnp.zeros(2, jnp.float32))
         zero = jnp.float32(0.0)
-        metrics = {"progress": zero, "speed": zero, "in_mud": zero}
+        metrics = {
+            "progress": xy[1],
+            "speed": zero,
+            "in_mud": zero,
+            "drive": zero,
+            "uprightness": self.uprightness(data),
+        }
         return State(data, obs, zero, zero, metrics, info)
 
-    def _translated_y(self, data: mjx.Data, dy: jax.Array) -> mjx.Data:
-        """The robot (every body but the world, every geom but the floor) moved by dy along +y."""
-        dy = jnp.asarray(dy, jnp.float32)
-        bodies = jnp.arange(self.mj_model.nbody) > 0
-        geoms = jnp.zeros(self.mj_model.ngeom, bool).at[self.idx.robot_geoms].set(True)
-        shift = lambda a, on: a.at[:, 1].add(jnp.where(on, dy, 0.0))  # noqa: E731
-        return data.replace(qpos=data.qpos.at[self.idx.root_qpos + 1].add(dy),
-                            xpos=shift(data.xpos, bodies), xipos=shift(data.xipos, bodies),
-                            geom_xpos=shift(data.geom_xpos, geoms),
-                            subtree_com=data.subtree_com.at[:, 1].add(dy))
+    def reset_done(self, state: State) -> State:
+        """Auto-reset (one env): a finished episode (`done`) restarts at the start line from the
+        env's own key, on the same terrain; a running one is returned unchanged. vmap it for a
+        batch."""
+        fresh = self.reset(state.info["rng"], state.info["terrain"])
+        return jax.tree.map(lambda f, c: jnp.where(state.done > 0, f, c), fresh, state)
+
+    def pretrain_dataset(self, n: int, key: jax.Array):
+        """The supervised pre-training set of Sect. 3.1: n random states on firm ground (x in [-1, 1],
+        y in [-0.5, 6] m, planar velocities in [-0.3, 0.3] m/s) labelled with the Table 1 ground
+        parameters as actions. Returns (obs [n, 7], action [n, 26])."""
+        kx, ky, kv = jax.random.split(key, 3)
+        x = jax.random.uniform(kx, (n,), minval=-1.0, maxval=1.0)
+        y = jax.random.uniform(ky, (n,), minval=-0.5, maxval=6.0)
+        v = jax.random.uniform(kv, (n, 2), minval=-0.3, maxval=0.3)
+        obs = jax.vmap(make_observation)(jnp.zeros(n, jnp.int32), jnp.stack([x, y], axis=1), v)
+        label = jnp.broadcast_to(cpg.to_action(cpg.PAPER_GROUND), (n, cpg.N_PARAMS))
+        return obs, label
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control interval: n_substeps of (CPG step, servo targets, mud, mjx.step)."""
         params = cpg.from_action(action)
         u = cpg.unpack(params, self.cfg.cpg)
-        data, cs, peak = self._integrate(u, state.info["terrain"], state.pipeline_state, state.info["cpg"],
-                                         self.n_substeps)
+        data, cs, peak = self._integrate(
+            u, state.info["terrain"], state.pipeline_state, state.info["cpg"], self.n_substeps
+        )
         return self._finish_step(state, params, data, cs, peak)
 
     def step_batch(self, state: State, action: jax.Array) -> State:
@@ -173,37 +254,46 @@ class SalamanderEnv(Env):
         tp = state.info["terrain"]
         v_sub = jax.vmap(self._substep_peak)
         carry = (state.pipeline_state, state.info["cpg"], jnp.zeros(action.shape[0], jnp.float32))
-        (data, cs, peak), _ = jax.lax.scan(lambda c, _: (v_sub(u, tp, *c), None), carry, None,
-                                           length=self.n_substeps)
+        (data, cs, peak), _ = jax.lax.scan(
+            lambda c, _: (v_sub(u, tp, *c), None), carry, None, length=self.n_substeps
+        )
         return jax.vmap(self._finish_step)(state, params, data, cs, peak)
 
-    def _finish_step(self, state: State, params: jax.Array, data: mjx.Data, cs: cpg.CPGState,
-                     peak_speed: jax.Array) -> State:
-        """After the substeps of one env: reward, termination, bad-state reset, observation.
+    def _finish_step(
+        self, state: State, params: jax.Array, data: mjx.Data, cs: cpg.CPGState, peak_speed: jax.Array
+    ) -> State:
+        """After the substeps of one env: reward, outcome, bad-state reset, observation.
         peak_speed: the largest |qvel| seen in any substep of this control step (inf if NaN)."""
         info = state.info
         tp = info["terrain"]
         xy = self._girdle_xy(data)
         vel = (xy - info["prev_xy"]) / self.ctrl_dt
-        if self.cfg.task.reward == "progress_com":  # subtree_com[0]: the centre of mass of everything
-            point, prev_point = data.subtree_com[0, :2], state.pipeline_state.subtree_com[0, :2]
-        else:
-            point, prev_point = xy, info["prev_xy"]
-        reward = task_reward(self.cfg.task.reward, point, prev_point, self.ctrl_dt)
+        reward = task_reward(self.cfg.task.reward, xy, info["prev_xy"], self.ctrl_dt)
         steps = info["steps"] + 1
 
-        bad = ~(_all_finite(data.qpos) & _all_finite(data.qvel) & _all_finite(cs.phase)
-                & _all_finite(cs.amplitude) & _all_finite(cs.amplitude_rate))
+        bad = ~(
+            _all_finite(data.qpos)
+            & _all_finite(data.qvel)
+            & _all_finite(cs.phase)
+            & _all_finite(cs.amplitude)
+            & _all_finite(cs.amplitude_rate)
+        )
         # An explosion can pass within one control step (measured: a girdle thrown 16 m in 1 s,
         # back to moderate speeds by the step's end), so the guard uses the peak over substeps.
         bad = bad | (peak_speed > self.cfg.task.max_speed)
         bad = bad | ~(jnp.linalg.norm(vel) <= self.cfg.task.max_girdle_speed)
         t = self.cfg.task
         reached = xy[1] >= t.target_distance
-        left = (jnp.abs(xy[0]) > t.course_half_width) | (xy[1] < -t.behind_limit)
+        left_side = jnp.abs(xy[0]) > t.course_half_width
+        behind = xy[1] < -t.behind_limit
         timeout = steps.astype(jnp.float32) * self.ctrl_dt >= t.episode_length_s - 1e-6
-        terminated = reached | left | bad
+        terminated = reached | left_side | behind | bad
         truncated = timeout & ~terminated
+        outcome = jnp.select(
+            [bad, reached, left_side, behind, timeout],
+            [BAD_STATE, REACHED, LEFT_SIDE, BEHIND, TIME_LIMIT],
+            RUNNING,
+        ).astype(jnp.int32)
 
         # Reset a bad env in place: select the initial state leaf by leaf (other envs untouched).
         fresh = self.reset(info["rng"], tp)
@@ -215,15 +305,28 @@ class SalamanderEnv(Env):
         reward = jnp.where(bad, 0.0, reward)
         obs = self._obs(tp, xy, vel)
 
-        info = {**info, "cpg": cs, "params": params, "prev_xy": xy,
-                "steps": jnp.where(bad, 0, steps).astype(jnp.int32),
-                "truncation": truncated.astype(jnp.float32),
-                "reached": reached.astype(jnp.float32), "bad_state": bad.astype(jnp.float32)}
-        metrics = {"progress": xy[1], "speed": jnp.linalg.norm(vel),
-                   "in_mud": terrain.terrain_kind(tp, xy[1]).astype(jnp.float32)}
+        info = {
+            **info,
+            "cpg": cs,
+            "params": params,
+            "prev_xy": xy,
+            "steps": jnp.where(bad, 0, steps).astype(jnp.int32),
+            "truncation": truncated.astype(jnp.float32),
+            "reached": reached.astype(jnp.float32),
+            "bad_state": bad.astype(jnp.float32),
+            "outcome": outcome,
+        }
+        metrics = {
+            "progress": xy[1],
+            "speed": jnp.linalg.norm(vel),
+            "in_mud": terrain.terrain_kind(tp, xy[1]).astype(jnp.float32),
+            "drive": params[ACTION_SPEC.exploration],
+            "uprightness": self.uprightness(data),
+        }
         done = (terminated | truncated).astype(jnp.float32)
-        return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done,
-                             metrics=metrics, info=info)
+        return state.replace(
+            pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info
+        )
 
     # ----- physics -------------------------------------------------------------------------
     def substep(self, u: cpg.Unpacked, tp: terrain.TerrainParams, data: mjx.Data, cs: cpg.CPGState):
@@ -231,8 +334,7 @@ class SalamanderEnv(Env):
         drag (from the kinematics of the previous substep), then `mjx.step`."""
         dt = self.cfg.sim.sim_dt
         cs = cpg.step(u, cs, dt, self.cfg.cpg.integrator)
-        data = data.replace(ctrl=self.servo_targets(u, cs, data.qpos),
-                            xfrc_applied=self.mud_forces(tp, data))
+        data = data.replace(ctrl=self.servo_targets(u, cs, data.qpos), xfrc_applied=self.mud_forces(tp, data))
         model = terrain.apply_to_model(self.mjx_model, tp, self.idx, data.geom_xpos, C.FOOT_RADIUS)
         return mjx.step(model, data), cs
 
@@ -242,8 +344,9 @@ class SalamanderEnv(Env):
 
     def _integrate(self, u, tp, data, cs, n: int):
         """`integrate`, also returning the peak |qvel| over the substeps (inf if any was NaN)."""
-        (data, cs, peak), _ = jax.lax.scan(lambda c, _: (self._substep_peak(u, tp, *c), None),
-                                           (data, cs, jnp.float32(0.0)), None, length=n)
+        (data, cs, peak), _ = jax.lax.scan(
+            lambda c, _: (self._substep_peak(u, tp, *c), None), (data, cs, jnp.float32(0.0)), None, length=n
+        )
         return data, cs, peak
 
     def _substep_peak(self, u, tp, data, cs, peak):
@@ -265,34 +368,16 @@ class SalamanderEnv(Env):
     def uprightness(self, data) -> jax.Array:
         """The smaller of the two girdle links' up-vector z components [] (1 upright, 0 on its
         side, < 0 upside down). Not part of the 7-d observation (the paper's state has no
-        orientation); evaluation reports the episodes in which it went below 0."""
+        orientation); `metrics["uprightness"]`; evaluation reports the episodes in which it went
+        below 0."""
         return jnp.min(data.xmat[self.idx.girdle_bodies, 2, 2])
-
-    def critic_features(self, state: State) -> jax.Array:
-        """Privileged state for an asymmetric critic [len(CRITIC_FEATURES)] = [7] (one env):
-        the z components of the shoulder and hip girdles' up vectors (1 upright, < 0 upside down),
-        the girdles' mean height [m], the limbs' mean phase lag |wrap(g theta - q)| / pi (0: the
-        limbs follow their oscillators, 1: half a turn behind, i.e. stalled), the mean body and
-        limb oscillator amplitudes r [rad] (whether a gait has settled; limbs silent above their
-        saturation drive) and the fraction of the episode left (1 at reset, 0 at the time limit).
-        None of it is in the paper's 7-d observation; the returns depend on all of it."""
-        data, cs = state.pipeline_state, state.info["cpg"]
-        g = self.idx.girdle_bodies
-        q_limb = data.qpos[self.idx.limb_qpos]
-        lag = jnp.mean(jnp.abs(cpg.wrap_angle(cpg.limb_phase(cs, self.cfg.cpg.limb_gain) - q_limb))) / jnp.pi
-        left = 1.0 - state.info["steps"].astype(jnp.float32) * self.ctrl_dt / self.cfg.task.episode_length_s
-        f = [data.xmat[g[0], 2, 2], data.xmat[g[1], 2, 2], jnp.mean(data.xpos[g, 2]), lag,
-             jnp.mean(cs.amplitude[: cpg.N_BODY_OSC]), jnp.mean(cs.amplitude[cpg.N_BODY_OSC:]), left]
-        return jnp.stack(f).astype(jnp.float32)
 
     def _girdle_xy(self, data) -> jax.Array:
         g = self.idx.girdle_bodies
         return 0.5 * (data.xpos[g[0], :2] + data.xpos[g[1], :2])
 
     def _obs(self, tp: terrain.TerrainParams, xy: jax.Array, vel: jax.Array) -> jax.Array:
-        kind = terrain.terrain_kind(tp, xy[1])
-        onehot = jax.nn.one_hot(kind, 3, dtype=jnp.float32)  # ground, mud, unused third kind
-        return jnp.concatenate([onehot, xy, vel]).astype(jnp.float32)  # [3 + 2 + 2]
+        return make_observation(terrain.terrain_kind(tp, xy[1]), xy, vel)
 
 
 def _all_finite(x: jax.Array) -> jax.Array:

@@ -22,7 +22,9 @@ def check_divisible(num_envs: int, n_devices: int | None = None) -> None:
     """Raise ValueError unless num_envs splits evenly over the devices."""
     n = jax.device_count() if n_devices is None else n_devices
     if num_envs % n:
-        raise ValueError(f"num_envs={num_envs}: must be a multiple of the device count {n} to shard the batch")
+        raise ValueError(
+            f"num_envs={num_envs}: must be a multiple of the device count {n} to shard the batch"
+        )
 
 
 def shard_envs(tree, sharding: NamedSharding | None = None):
@@ -45,3 +47,27 @@ def shard_batch(tree):
     if n == 1 or not leaves or leaves[0].shape[0] % n:
         return tree
     return jax.lax.with_sharding_constraint(tree, env_sharding())
+
+
+def padded_size(n: int, blocks: int = 1) -> int:
+    """The smallest batch >= n per block such that `blocks` equal blocks of it split evenly over
+    the devices: every rollout pads to this (one compiled size, even shards)."""
+    n_dev = jax.device_count()
+    per = n_dev // _gcd(n_dev, blocks)  # a block size that makes blocks * size a multiple of n_dev
+    return -(-n // per) * per
+
+
+def _gcd(a: int, b: int) -> int:
+    while b:
+        a, b = b, a % b
+    return a
+
+
+def pad_envs(tree, size: int):
+    """Pad every leaf's leading (env) axis to `size` by repeating its last row (size >= rows)."""
+
+    def pad(x):
+        n = x.shape[0]
+        return x if n == size else jax.numpy.concatenate([x, jax.numpy.repeat(x[-1:], size - n, axis=0)])
+
+    return jax.tree.map(pad, tree)

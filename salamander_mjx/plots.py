@@ -67,37 +67,114 @@ def phase_lags(lags):
     return fig
 
 
+def _pretrain_panel(ax, losses):
+    if len(losses):
+        ax.semilogy(np.arange(1, len(losses) + 1), losses)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE (normalized actions)")
+    ax.set_title("supervised pre-training loss (Fig. 9)")
+
+
+def _episode_panel(ax, y, ylabel: str, title: str):
+    """Per-episode values in order of completion, with a running mean."""
+    y = np.asarray(y, float)
+    if len(y):
+        ax.plot(y, ".", ms=2, alpha=0.4)
+        k = max(1, len(y) // 50)
+        ax.plot(np.convolve(y, np.ones(k) / k, mode="valid"), "r-", label=f"running mean ({k})")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("episode (order of completion)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+
+
+_EPISODE_PANELS = (
+    ("return", "total reward", "total reward per episode (Fig. 10)"),
+    ("qmax", "max Q", "max Q per episode (Fig. 11)"),
+)
+
+
 def training_curves(run: dict):
     """Pre-training loss, total reward per episode, max Q per episode, mean drive per chunk
-    (from `analysis.load_run`)."""
+    (from `rundir.load_run`)."""
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
     a = axes.ravel()
-    if run["pretrain_loss"]:
-        a[0].semilogy(np.arange(1, len(run["pretrain_loss"]) + 1), run["pretrain_loss"])
-    a[0].set_xlabel("epoch")
-    a[0].set_ylabel("MSE")
-    a[0].set_title("supervised pre-training (Fig. 9)")
+    _pretrain_panel(a[0], run["pretrain_loss"])
     ep = run["episodes"]
-    for ax, col, title in ((a[1], "return", "total reward per episode (Fig. 10)"), (a[2], "qmax", "max Q per episode (Fig. 11)")):
-        if len(ep) and col in ep:
-            y = ep[col].to_numpy(float)
-            ax.plot(y, ".", ms=2, alpha=0.4)
-            k = max(1, len(y) // 50)
-            ax.plot(np.convolve(y, np.ones(k) / k, mode="valid"), "r-", label=f"running mean ({k})")
-            ax.legend(fontsize=8)
-        ax.set_xlabel("episode (order of completion)")
-        ax.set_title(title)
+    for ax, (col, ylabel, title) in zip(a[1:3], _EPISODE_PANELS):
+        _episode_panel(ax, ep[col].to_numpy(float) if len(ep) and col in ep else [], ylabel, title)
     m = run["metrics"]
     if len(m) and "drive_mean" in m:
         a[3].plot(m["env_steps"], m["drive_mean"])
-    a[3].axhline(cpg.PAPER_GROUND[cpg.PARAM_NAMES.index("drive")], color="k", ls="--", lw=0.8, label="Table 1 ground")
-    a[3].axhline(cpg.PAPER_MUD[cpg.PARAM_NAMES.index("drive")], color="saddlebrown", ls="--", lw=0.8, label="Table 1 mud")
+    a[3].axhline(
+        cpg.PAPER_GROUND[cpg.PARAM_NAMES.index("drive")], color="k", ls="--", lw=0.8, label="Table 1 ground"
+    )
+    a[3].axhline(
+        cpg.PAPER_MUD[cpg.PARAM_NAMES.index("drive")],
+        color="saddlebrown",
+        ls="--",
+        lw=0.8,
+        label="Table 1 mud",
+    )
     a[3].set_xlabel("env steps")
     a[3].set_ylabel("mean drive (with noise)")
     a[3].legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def eval_progress(ev: dict, base: dict, cfg, n: int = 8):
+    """Evaluation episodes: y against time for the policy and PAPER_GROUND, and the policy's
+    drive (`evaluation.evaluate` results with their traces)."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    T = np.arange(ev["trace"]["xy"].shape[0]) * cfg.sim.ctrl_dt
+    for i in range(min(n, ev["trace"]["xy"].shape[1])):
+        a1.plot(T, ev["trace"]["xy"][:, i, 1], "b-", lw=0.8, label="DDPG" if i == 0 else None)
+        a1.plot(T, base["trace"]["xy"][:, i, 1], "k--", lw=0.8, label="PAPER_GROUND" if i == 0 else None)
+        a2.plot(T, ev["trace"]["drive"][:, i], "b-", lw=0.8)
+    a1.axhline(cfg.terrain.mud_start, color="saddlebrown", ls=":", label="mud starts")
+    a1.axhline(cfg.task.target_distance, color="g", ls="--", label="target")
+    a1.set_xlabel("time [s]")
+    a1.set_ylabel("y [m]")
+    a1.set_title("eval progress")
+    a1.legend(fontsize=8)
+    a2.set_xlabel("time [s]")
+    a2.set_ylabel("drive d")
+    a2.set_title("drive chosen by the policy")
+    fig.tight_layout()
+    return fig
+
+
+def save(figs: dict, out) -> list[pathlib.Path]:
+    """Save {file name: Figure} as PNGs in `out` (created) and close them; returns the paths."""
+    plt = _plt()
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, fig in figs.items():
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        paths.append(out / name)
+    return paths
+
+
+def save_training_figures(out, losses, episodes: list, ev: dict, base: dict, cfg) -> list[pathlib.Path]:
+    """A run's plots/: pretrain_loss.png, episode_reward.png, episode_max_q.png, progress.png."""
+    plt = _plt()
+    figs = {}
+    fig, ax = plt.subplots(figsize=(6, 4))
+    _pretrain_panel(ax, losses)
+    fig.tight_layout()
+    figs["pretrain_loss.png"] = fig
+    for name, (col, ylabel, title) in zip(("episode_reward.png", "episode_max_q.png"), _EPISODE_PANELS):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        _episode_panel(ax, [e[col] for e in episodes], ylabel, title)
+        fig.tight_layout()
+        figs[name] = fig
+    figs["progress.png"] = eval_progress(ev, base, cfg)
+    return save(figs, out)
 
 
 def joint_traces(tr: dict, t_max: float | None = None):
@@ -119,7 +196,9 @@ def joint_traces(tr: dict, t_max: float | None = None):
     for ax in (a1, a2, a3):
         mud = tr["terrain"][sel] > 0
         if mud.any():
-            ax.fill_between(t[sel], 0, 1, where=mud, transform=ax.get_xaxis_transform(), color="saddlebrown", alpha=0.12)
+            ax.fill_between(
+                t[sel], 0, 1, where=mud, transform=ax.get_xaxis_transform(), color="saddlebrown", alpha=0.12
+            )
     a1.set_title(f"{tr['controller']}: joint traces (mud shaded)")
     fig.tight_layout()
     return fig
@@ -155,7 +234,10 @@ def sweep_speed(df, g: str):
     name = df.attrs.get("controller", "")
     means = df.groupby(g)[["mean_speed_ground", "mean_speed_mud", "progress"]].mean()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    for col, style, color, label in (("mean_speed_mud", "o-", "saddlebrown", "in mud"), ("mean_speed_ground", "s-", "green", "on ground")):
+    for col, style, color, label in (
+        ("mean_speed_mud", "o-", "saddlebrown", "in mud"),
+        ("mean_speed_ground", "s-", "green", "on ground"),
+    ):
         if means[col].notna().any():
             a1.plot(means.index, means[col], style, color=color, label=label)
     a1.axhline(0, color="k", lw=0.5)
@@ -175,7 +257,9 @@ def sweep_heatmap(df, g1: str, g2: str, value: str = "mean_speed_mud"):
     plt = _plt()
     piv = df.groupby([g1, g2])[value].mean().unstack(g2)
     fig, ax = plt.subplots(figsize=(6.5, 5))
-    im = ax.pcolormesh(piv.columns.to_numpy(float), piv.index.to_numpy(float), piv.values, shading="nearest", cmap="viridis")
+    im = ax.pcolormesh(
+        piv.columns.to_numpy(float), piv.index.to_numpy(float), piv.values, shading="nearest", cmap="viridis"
+    )
     fig.colorbar(im, ax=ax, label=value)  # one cell per grid point, centred on its value
     ax.set_xlabel(g2)
     ax.set_ylabel(g1)
@@ -184,7 +268,16 @@ def sweep_heatmap(df, g1: str, g2: str, value: str = "mean_speed_mud"):
     return fig
 
 
-POLICY_PARAMS = ("drive", "body_cv1", "body_cR1", "body_cR0", "limb_cv1", "limb_cR1", "phi_body_down", "phi_within_limb")
+POLICY_PARAMS = (
+    "drive",
+    "body_cv1",
+    "body_cR1",
+    "body_cR0",
+    "limb_cv1",
+    "limb_cR1",
+    "phi_body_down",
+    "phi_within_limb",
+)
 
 
 def sweep_policy_params(df, g: str, names=POLICY_PARAMS):
@@ -194,8 +287,12 @@ def sweep_policy_params(df, g: str, names=POLICY_PARAMS):
     fig, axes = plt.subplots(2, 4, figsize=(14, 6))
     for ax, p in zip(axes.ravel(), names):
         ax.plot(m.index, m[f"mud_{p}"], "o-")
-        ax.axhline(cpg.PAPER_GROUND[cpg.PARAM_NAMES.index(p)], color="k", ls="--", lw=0.8, label="Table 1 ground")
-        ax.axhline(cpg.PAPER_MUD[cpg.PARAM_NAMES.index(p)], color="saddlebrown", ls=":", lw=0.8, label="Table 1 mud")
+        ax.axhline(
+            cpg.PAPER_GROUND[cpg.PARAM_NAMES.index(p)], color="k", ls="--", lw=0.8, label="Table 1 ground"
+        )
+        ax.axhline(
+            cpg.PAPER_MUD[cpg.PARAM_NAMES.index(p)], color="saddlebrown", ls=":", lw=0.8, label="Table 1 mud"
+        )
         ax.set_title(p)
         ax.set_xlabel(g)
     axes[0, 0].legend(fontsize=7)
@@ -206,8 +303,6 @@ def sweep_policy_params(df, g: str, names=POLICY_PARAMS):
 
 def save_sweep_figures(df, out) -> list[pathlib.Path]:
     """All sweep figures of `df` as PNGs in `out`; returns the paths."""
-    plt = _plt()
-    out = pathlib.Path(out)
     grid = df.attrs["grid"]
     figs = {f"speed_vs_{g}.png": sweep_speed(df, g) for g in grid}
     if len(grid) >= 2:
@@ -215,9 +310,130 @@ def save_sweep_figures(df, out) -> list[pathlib.Path]:
     mud_cols = [f"mud_{p}" for p in cpg.PARAM_NAMES]
     if df[mud_cols].notna().any().any() and float(df[mud_cols].std().max()) > 1e-6:  # the controller adapts
         figs[f"policy_params_vs_{grid[0]}.png"] = sweep_policy_params(df, grid[0])
-    paths = []
-    for name, fig in figs.items():
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-        paths.append(out / name)
-    return paths
+    return save(figs, out)
+
+
+# ----- fixed gaits: open-loop runs and gait searches ----------------------------------------
+def open_loop_paths(labels, surfaces, r: dict, cfg):
+    """Girdle-midpoint paths of open-loop runs (`rollout.open_loop` result `r`), one panel per
+    surface ("ground", "mud", "course"); labels / surfaces: one per env."""
+    plt = _plt()
+    xy = r["xy"]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.5), sharey=True)
+    for ax, surface in zip(axes, ("ground", "mud", "course")):
+        for i, (g, s) in enumerate(zip(labels, surfaces)):
+            if s == surface:
+                ax.plot(xy[i, :, 0], xy[i, :, 1], label=g)
+        if surface == "course":
+            ax.axhspan(
+                cfg.terrain.mud_start,
+                max(cfg.terrain.mud_end, xy[:, :, 1].max()),
+                color="saddlebrown",
+                alpha=0.2,
+                label="mud",
+            )
+        ax.axhline(cfg.task.target_distance, color="k", ls="--", lw=0.8, label="target line")
+        ax.set_title(f"{surface}: girdle midpoint path")
+        ax.set_xlabel("x [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+    axes[0].set_ylabel("y [m] (target direction)")
+    axes[-1].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def open_loop_course(labels, r: dict, cfg):
+    """y against time of open-loop runs on the course (`rollout.open_loop` result), mud marked."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for i, g in enumerate(labels):
+        ax.plot(r["time"], r["xy"][i, :, 1], label=g)
+        mud = r["terrain"][i].astype(bool)
+        ax.plot(r["time"][mud], r["xy"][i, mud, 1], "o", ms=2, color="saddlebrown")
+    ax.axhline(cfg.terrain.mud_start, color="saddlebrown", ls=":", label="mud starts")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("y of girdle midpoint [m]")
+    ax.set_title("fixed gaits on the course (brown dots: in mud)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def drive_scan(drives, speed_ground, speed_mud, cfg):
+    """Forward speed on firm ground and in mud against the drive (other parameters Table 1 ground)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    drive = cpg.PARAM_NAMES.index("drive")
+    ax.plot(drives, speed_ground, "o-", label="firm ground")
+    ax.plot(drives, speed_mud, "s-", color="saddlebrown", label="mud")
+    ax.axvline(
+        cpg.PAPER_GROUND[drive],
+        color="k",
+        ls="--",
+        lw=0.8,
+        label=f"Table 1 ground d = {cpg.PAPER_GROUND[drive]:g}",
+    )
+    ax.axvline(
+        cpg.PAPER_MUD[drive], color="gray", ls=":", lw=0.8, label=f"Table 1 mud d = {cpg.PAPER_MUD[drive]:g}"
+    )
+    ax.axvline(cfg.cpg.limb_d_high, color="r", ls="-.", lw=0.8, label="limb saturation")
+    ax.set_xlabel("drive d (other parameters PAPER_GROUND)")
+    ax.set_ylabel("forward speed [m/s]")
+    ax.set_title("drive scan")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def success_bars(labels, rates, colors, n_episodes: int, title: str):
+    """Success rate of several fixed gaits as bars, with the binomial standard error."""
+    plt = _plt()
+    rates = np.asarray(rates, float)
+    se = np.sqrt(rates * (1 - rates) / max(n_episodes, 1))
+    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(labels) + 2), 4))
+    ax.bar(labels, rates, yerr=se, color=colors, capsize=3)
+    ax.set_ylabel(f"success rate ({n_episodes} random starts; bars: 1 s.e.)")
+    ax.set_ylim(0, 1)
+    ax.set_title(title)
+    plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
+    fig.tight_layout()
+    return fig
+
+
+def sensitivity_bars(rate_minus, rate_plus, rate_centre: float, delta: float, n_episodes: int):
+    """Success when one mud-gait parameter moves by -delta / +delta (normalized) from PAPER_GROUND."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 4))
+    x = np.arange(cpg.N_PARAMS)
+    ax.bar(x - 0.2, rate_minus, 0.4, label=f"-{delta}", color="tab:blue")
+    ax.bar(x + 0.2, rate_plus, 0.4, label=f"+{delta}", color="tab:orange")
+    ax.axhline(rate_centre, color="k", lw=1, label="PAPER_GROUND")
+    ax.set_xticks(x, cpg.PARAM_NAMES, rotation=60, ha="right", fontsize=8)
+    ax.set_ylabel(f"success rate ({n_episodes} random starts)")
+    ax.set_ylim(0, 1)
+    ax.set_title("one mud-gait parameter moved from PAPER_GROUND (normalized units); PAPER_GROUND on ground")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def outcome_bars(labels, outcomes: list[dict], flipped, n_episodes: int, title: str):
+    """Stacked fractions of every episode outcome (`evaluation.OUTCOME_KEYS`) per gait, and the
+    fraction of episodes in which the robot turned upside down."""
+    plt = _plt()
+    keys = ["reached", "left_side", "behind", "bad_state", "time_limit"]
+    colors = ["tab:green", "tab:orange", "tab:purple", "tab:red", "tab:gray"]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    bottom = np.zeros(len(labels))
+    for k, c in zip(keys, colors):
+        v = np.array([o[k] for o in outcomes])
+        ax.bar(range(len(labels)), v, bottom=bottom, color=c, label=k)
+        bottom += v
+    ax.plot(range(len(labels)), flipped, "kD", label="upside down (any time)")
+    ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right")
+    ax.set_ylabel(f"fraction of {n_episodes} episodes")
+    ax.set_ylim(0, 1)
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    return fig

@@ -40,7 +40,7 @@ def mjcf(cfg: Config) -> str:
         return f"""
         <body name="{name}" pos="{side * (hw + C.LIMB_OFFSET):.4f} 0 0">
           <joint name="{name}_joint" type="hinge" axis="-1 0 0" limited="false" armature="{r.limb_armature}"
-                 damping="{r.joint_damping + r.limb_motor_damping}"/>
+                 damping="{r.joint_damping}"/>
           <geom name="{name}_leg" type="capsule" fromto="0 0 0 0 0 {-ll:.4f}" size="{C.LIMB_RADIUS}"
                 mass="{0.6 * r.limb_mass:.5f}" contype="0" conaffinity="0" rgba="0.9 0.6 0.2 1"/>
           <geom name="{name}_foot" type="sphere" pos="0 0 {-ll:.4f}" size="{C.FOOT_RADIUS}"
@@ -71,11 +71,13 @@ def mjcf(cfg: Config) -> str:
     act_body = "".join(
         f'\n    <position name="{n}_servo" joint="{n}" kp="{r.body_kp}" kv="{r.body_kv}" '
         f'forcelimited="true" forcerange="{-r.body_torque} {r.body_torque}" ctrllimited="false"/>'
-        for n in C.BODY_JOINT_NAMES)
+        for n in C.BODY_JOINT_NAMES
+    )
     act_limb = "".join(
         f'\n    <position name="{n}_servo" joint="{n}" kp="{r.limb_kp}" kv="{r.limb_kv}" '
         f'forcelimited="true" forcerange="{-r.limb_torque} {r.limb_torque}" ctrllimited="false"/>'
-        for n in C.LIMB_JOINT_NAMES)
+        for n in C.LIMB_JOINT_NAMES
+    )
 
     return f"""<mujoco model="salamander">
   <compiler angle="radian" autolimits="true"/>
@@ -128,8 +130,7 @@ class Indices:
         self.body_qpos = np.array([m.jnt_qposadr[name(J, n)] for n in C.BODY_JOINT_NAMES])
         self.limb_qpos = np.array([m.jnt_qposadr[name(J, n)] for n in C.LIMB_JOINT_NAMES])
         self.joint_qpos = np.concatenate([self.body_qpos, self.limb_qpos])
-        self.joint_dof = np.array([m.jnt_dofadr[name(J, n)]
-                                   for n in C.BODY_JOINT_NAMES + C.LIMB_JOINT_NAMES])
+        self.joint_dof = np.array([m.jnt_dofadr[name(J, n)] for n in C.BODY_JOINT_NAMES + C.LIMB_JOINT_NAMES])
         self.limb_dof = np.array([m.jnt_dofadr[name(J, n)] for n in C.LIMB_JOINT_NAMES])
         self.girdle_bodies = self.link_bodies[[C.SHOULDER_LINK, C.HIP_LINK]]
         self.root_body = int(self.link_bodies[0])

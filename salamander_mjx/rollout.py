@@ -1,47 +1,167 @@
-"""Open-loop rollouts of a fixed CPG gait, many envs (e.g. one mud friction each) in one call."""
+"""The one rollout engine: a batch of salamanders driven by policies for a fixed number of control
+steps, in one jitted `lax.scan`, with pluggable recorders and reducers.
+
+    out = rollout.run(env, policy, n_steps, keys=keys, terrain=tp, record=fn, reduce=(init, update))
+
+Every user of rollouts is a recorder or a reducer over the same scan: `open_loop` below (girdle
+paths), `analysis.trace` (everything, one env), `sweeps.sweep` (per-env statistics, reduced in the
+scan so memory does not grow with the steps) and `evaluation.evaluate` (whole episodes, outcomes).
+
+Episodes are not auto-reset here: an env that finishes keeps stepping (its terrain and CPG go on),
+and `Step.alive` says whether its first episode was still running before the step, so recorders
+mask what comes after an end. The batch is padded to split evenly over the devices (one CPU
+device per core) and sharded; results come back unpadded as numpy arrays.
+"""
 
 from __future__ import annotations
 
 import functools
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from brax.envs.base import State
 
 from salamander_mjx import cpg, parallel, terrain
+from salamander_mjx import env as env_lib
+from salamander_mjx import policy as policy_lib
 from salamander_mjx.config import Config
 from salamander_mjx.env import SalamanderEnv
+from salamander_mjx.policy import Policy
+
+
+class Step(NamedTuple):
+    """What a recorder or reducer sees of one control step (every leaf batched [N, ...])."""
+
+    t: jax.Array  # int32 [] index of the step (0-based); it ends at time (t + 1) * env.dt
+    state: State  # before the step
+    action: jax.Array  # [N, 26] normalized action taken
+    next: State  # after the step (a bad state already reset in place by the env)
+    alive: jax.Array  # [N] bool: the env's first episode had not ended before this step
+
+
+class Result(NamedTuple):
+    """numpy pytrees, unpadded: initial (the `initial` function of the first state), records
+    (`record` of every step, [T, N, ...]) and summary (the reducer's final accumulator)."""
+
+    initial: Any
+    records: Any
+    summary: Any
 
 
 @functools.lru_cache(maxsize=8)
-def _env(cfg: Config) -> SalamanderEnv:
+def env_for(cfg: Config) -> SalamanderEnv:
+    """One env (and MJX model) per config, shared by the library's rollouts."""
     return SalamanderEnv(cfg)
 
 
-@functools.lru_cache(maxsize=32)
-def _rollout_fn(cfg: Config, n_steps: int):
-    env = _env(cfg)
+def scan(env: SalamanderEnv, policies, s0: State, n_steps: int, record=None, reduce=None, initial=None):
+    """The jittable core: `n_steps` batched env steps from `s0` [N] under `policies` (a `Policy`
+    or a tuple of them acting on equal blocks, `policy.act`). record(Step) -> pytree per step;
+    reduce = (init(s0) -> acc, update(acc, Step) -> acc); initial(s0) -> pytree. Returns
+    (initial(s0), stacked records, final acc), None where a function is not given."""
+    init_fn, update_fn = reduce if reduce is not None else (None, None)
+    acc0 = init_fn(s0) if init_fn is not None else None
+    alive0 = jnp.ones(s0.done.shape, bool)
 
-    def run(action, tp):
-        def one(a, tpi):
-            s0 = env.reset(jax.random.PRNGKey(0), tpi)
+    def body(carry, t):
+        s, alive, acc = carry
+        a = policy_lib.act(policies, s.obs)
+        nxt = env.step_batch(s, a)
+        step = Step(t, s, a, nxt, alive)
+        acc = update_fn(acc, step) if update_fn is not None else None
+        out = record(step) if record is not None else None
+        return (nxt, alive & ~(nxt.done > 0), acc), out
 
-            def body(s, _):
-                s = env.step(s, a)
-                return s, (s.info["prev_xy"], s.metrics["in_mud"], s.info["bad_state"])
+    (_, _, acc), records = jax.lax.scan(body, (s0, alive0, acc0), jnp.arange(n_steps, dtype=jnp.int32))
+    return (initial(s0) if initial is not None else None), records, acc
 
-            _, (xy, mud, bad) = jax.lax.scan(body, s0, None, length=n_steps)
-            xy = jnp.concatenate([s0.info["prev_xy"][None], xy])
-            mud = jnp.concatenate([s0.metrics["in_mud"][None], mud])
-            return xy, mud, bad
 
-        return jax.vmap(one)(action, tp)
+@functools.lru_cache(maxsize=64)
+def _compiled(env: SalamanderEnv, n_steps: int, record, reduce, initial):
+    def run_(policies, keys, tp):
+        s0 = jax.vmap(env.reset)(keys, tp)
+        return scan(env, policies, s0, n_steps, record, reduce, initial)
 
-    return jax.jit(run)
+    return jax.jit(run_)
+
+
+def run(
+    env: SalamanderEnv,
+    policies: Policy | Sequence[Policy],
+    n_steps: int,
+    *,
+    keys=None,
+    terrain_params=None,
+    n_envs: int | None = None,
+    record: Callable | None = None,
+    reduce=None,
+    initial: Callable | None = None,
+) -> Result:
+    """Roll out `policies` from the start line for `n_steps` control steps, all envs in one call.
+
+    Args:
+      env: the env (its config sets timing, task and default terrain).
+      policies: a `Policy`, or a tuple of k policies: then every per-env input describes one
+        block of n envs and is repeated for each policy (paired starts), N = k n.
+      n_steps: control steps (static).
+      keys: reset keys [n] (default: PRNGKey(0) for every env).
+      terrain_params: `TerrainParams` batched [n] (default: the config's terrain).
+      n_envs: n when neither keys nor terrain_params give it (default 1).
+      record, reduce, initial: see `scan`; module-level functions (they key the compile cache).
+    Returns:
+      `Result` of numpy arrays, batch axes unpadded (k n envs, block by block).
+    """
+    blocks = len(policies) if isinstance(policies, (tuple, list)) else 1
+    policies = tuple(policies) if blocks > 1 or isinstance(policies, (tuple, list)) else policies
+    sizes = {x.shape[0] for x in (keys, *jax.tree.leaves(terrain_params)) if x is not None}
+    if len(sizes) > 1:
+        raise ValueError(f"rollout: keys and terrain_params disagree on the number of envs: {sorted(sizes)}")
+    n = sizes.pop() if sizes else (n_envs or 1)
+    if keys is None:
+        keys = jnp.broadcast_to(jax.random.PRNGKey(0), (n, 2))
+    if terrain_params is None:
+        terrain_params = env.terrain_default.batched(n)
+    size = parallel.padded_size(n, blocks)
+    keys, tp = parallel.pad_envs((keys, terrain_params), size)
+    if blocks > 1:  # every block the same starts and terrains
+        keys, tp = jax.tree.map(lambda x: jnp.concatenate([x] * blocks), (keys, tp))
+    keys, tp = parallel.shard_envs((keys, tp))
+    if jax.device_count() > 1:  # the weights on every device
+        policies = jax.device_put(
+            policies, jax.sharding.NamedSharding(parallel.env_sharding().mesh, jax.sharding.PartitionSpec())
+        )
+    initial_out, records, summary = _compiled(env, int(n_steps), record, reduce, initial)(policies, keys, tp)
+    keep = np.concatenate([np.arange(n) + b * size for b in range(blocks)])
+
+    def unpad(x, axis):
+        x = np.asarray(x)
+        return x if x.shape[axis] == len(keep) else np.take(x, keep, axis=axis)
+
+    return Result(
+        jax.tree.map(lambda x: unpad(x, 0), initial_out),
+        jax.tree.map(lambda x: unpad(x, 1), records),
+        jax.tree.map(lambda x: unpad(x, 0), summary),
+    )
+
+
+def n_steps_for(env: SalamanderEnv, duration_s: float) -> int:
+    """Whole control steps in `duration_s` (at least one)."""
+    return max(1, int(round(duration_s / env.dt)))
+
+
+# ----- open-loop runs: girdle paths of fixed gaits ------------------------------------------
+def _path_initial(s0: State):
+    return env_lib.girdle_xy(s0.obs), env_lib.in_mud(s0.obs)
+
+
+def _path_record(step: Step):
+    return env_lib.girdle_xy(step.next.obs), env_lib.in_mud(step.next.obs), step.next.info["bad_state"]
 
 
 def open_loop(cfg: Config, params, duration_s: float, mud_friction=None, **terrain_values):
-    """Run a fixed CPG gait from the start line, one env per terrain value, in one batched call.
+    """Run fixed CPG gaits from the start line, one env per terrain value, in one batched call.
 
     Args:
       cfg: configuration (terrain defaults, timing).
@@ -57,28 +177,34 @@ def open_loop(cfg: Config, params, duration_s: float, mud_friction=None, **terra
         terrain_values["mud_friction"] = mud_friction
     sizes = {np.size(v) for v in terrain_values.values() if np.ndim(v) > 0}
     params = np.asarray(params, np.float32)
+    if params.shape[-1:] != (cpg.N_PARAMS,) or params.ndim > 2:
+        raise ValueError(f"open_loop: params has shape {params.shape}, expected [26] or [N, 26]")
     if params.ndim == 2:
         sizes.add(params.shape[0])
     if len(sizes) > 1:
         raise ValueError(f"open_loop: batched inputs disagree on the number of envs: {sorted(sizes)}")
     n = sizes.pop() if sizes else 1
-    if params.shape[-1] != cpg.N_PARAMS:
-        raise ValueError(f"open_loop: params has shape {params.shape}, expected [26] or [N, 26]")
-    n_steps = max(1, int(round(duration_s / (cfg.n_substeps * cfg.sim.sim_dt))))
-    # Pad the batch to a multiple of the device count and shard it (one CPU device per core).
-    n_dev = jax.device_count()
-    n_pad = -(-n // n_dev) * n_dev
-    pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], n_pad - n, axis=0)]) if n_pad > n else x  # noqa: E731
-    tp = jax.tree.map(pad, terrain.TerrainParams.from_config(cfg.terrain).batched(n, **terrain_values))
-    action = pad(jnp.broadcast_to(cpg.to_action(params), (n, cpg.N_PARAMS)))
-    action, tp = parallel.shard_envs((action, tp))
-    xy, mud, bad = _rollout_fn(cfg, n_steps)(action, tp)
-    xy, mud, bad = np.asarray(xy)[:n], np.asarray(mud)[:n], np.asarray(bad)[:n]
-    dt = cfg.n_substeps * cfg.sim.sim_dt
+    env = env_for(cfg)
+    tp = terrain.TerrainParams.from_config(cfg.terrain).batched(n, **terrain_values)
+    # One fixed gait per env: a "fixed" policy whose action is batched like the envs (padded alike).
+    actions = jnp.broadcast_to(cpg.to_action(params), (n, cpg.N_PARAMS))
+    actions = parallel.pad_envs(actions, parallel.padded_size(n))
+    n_steps = n_steps_for(env, duration_s)
+    res = run(
+        env,
+        Policy(actions, "fixed", "open_loop"),
+        n_steps,
+        terrain_params=tp,
+        record=_path_record,
+        initial=_path_initial,
+    )
+    (xy0, mud0), (xy, mud, bad) = res.initial, res.records
+    xy = np.concatenate([xy0[None], xy]).swapaxes(0, 1)
+    mud = np.concatenate([mud0[None], mud]).swapaxes(0, 1)
     return {
-        "time": np.arange(n_steps + 1) * dt,
+        "time": np.arange(n_steps + 1) * env.dt,
         "xy": xy,
         "terrain": mud.astype(np.int32),
         "progress": xy[:, -1, 1] - xy[:, 0, 1],
-        "bad_state": bad.sum(axis=1),
+        "bad_state": bad.sum(axis=0),
     }

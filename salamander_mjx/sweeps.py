@@ -4,27 +4,35 @@
 
 The full product of the grid is flattened to a batch of envs, cut into chunks of at most
 `chunk_size` envs (all the same size, the last one padded, so one compiled function serves every
-chunk), sharded over the CPU devices, and each env is rolled out from the start line for the
-whole duration (reaching the target does not stop it). Per-env statistics are reduced inside the
-scan, so memory grows with the number of envs, not with the number of steps.
+chunk), and each env is rolled out from the start line for the whole duration (reaching the
+target does not stop it) by the rollout engine (`rollout.run`) with a reducer: per-env statistics
+are summed inside the scan, so memory grows with the number of envs, not with the steps.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from salamander_mjx import cpg, parallel, terrain
 from salamander_mjx import config as C
+from salamander_mjx import cpg, parallel, rollout, terrain
+from salamander_mjx import env as env_lib
+from salamander_mjx import policy as policy_lib
 from salamander_mjx.config import Config
-from salamander_mjx.controller import Controller, act, as_controller
-from salamander_mjx.rollout import _env  # one env (and MJX model) per config, shared with open_loop
 
-METRICS = ("progress", "mean_speed_ground", "mean_speed_mud", "reached", "time_to_target", "time_in_mud", "bad_state")
+METRICS = (
+    "progress",
+    "mean_speed_ground",
+    "mean_speed_mud",
+    "reached",
+    "time_to_target",
+    "time_in_mud",
+    "bad_state",
+)
 """Columns of every sweep: progress [m] toward the target (+y) over the rollout; mean forward (+y)
 speed [m/s] over the control steps that began on ground / in mud (nan if none); reached (bool);
 time_to_target [s] (nan if not reached); time_in_mud [s]; bad_state (count of exploded-state resets)."""
@@ -70,45 +78,55 @@ def grid_points(cfg: Config, grid: dict) -> dict:
     bad = np.flatnonzero(end <= start)
     if bad.size:
         i = bad[0]
-        raise ValueError(f"sweep: grid point {i} has mud_end={end[i]!r} <= mud_start={start[i]!r}; "
-                         "allowed: mud_end > mud_start at every point")
+        raise ValueError(
+            f"sweep: grid point {i} has mud_end={end[i]!r} <= mud_start={start[i]!r}; "
+            "allowed: mud_end > mud_start at every point"
+        )
     return pts
 
 
-@functools.lru_cache(maxsize=16)
-def _sweep_fn(cfg: Config, n_steps: int, kind: str):
-    env = _env(cfg)
-    dt = env.dt
-    target = cfg.task.target_distance
+class _Stats(NamedTuple):
+    """The reducer of a sweep: per-env running sums over the whole rollout (ends ignored: an env
+    that reaches the target keeps walking). A NamedTuple, so equal settings share one compile."""
 
-    def one(ctrl_params, tp):
-        ctrl = Controller(kind, ctrl_params, "")
-        s0 = env.reset(jax.random.PRNGKey(0), tp)
-        z = jnp.float32(0.0)
-        acc0 = {"v_ground": z, "n_ground": z, "v_mud": z, "n_mud": z, "t_reach": jnp.float32(jnp.nan),
-                "bad": z, "p_mud": jnp.zeros(cpg.N_PARAMS, jnp.float32)}
+    dt: float  # control interval [s]
+    target: float  # target distance [m]
 
-        def body(carry, i):
-            s, acc = carry
-            a = act(ctrl, s.obs)
-            nxt = env.step(s, a)
-            vy = (nxt.info["prev_xy"][1] - s.info["prev_xy"][1]) / dt
-            ok = nxt.info["bad_state"] == 0
-            mud = (s.obs[1] > 0.5) & ok
-            ground = (s.obs[0] > 0.5) & ok
-            t_now = (i + 1).astype(jnp.float32) * dt
-            just = jnp.isnan(acc["t_reach"]) & (nxt.info["prev_xy"][1] >= target)
-            acc = {"v_ground": acc["v_ground"] + jnp.where(ground, vy, 0.0), "n_ground": acc["n_ground"] + ground,
-                   "v_mud": acc["v_mud"] + jnp.where(mud, vy, 0.0), "n_mud": acc["n_mud"] + mud,
-                   "t_reach": jnp.where(just, t_now, acc["t_reach"]), "bad": acc["bad"] + (1.0 - ok),
-                   "p_mud": acc["p_mud"] + jnp.where(mud, cpg.from_action(a), 0.0)}
-            return (nxt, acc), None
+    def init(self, s0):
+        z = jnp.zeros(s0.done.shape, jnp.float32)
+        y0 = env_lib.girdle_y(s0.obs)
+        return {
+            "v_ground": z,
+            "n_ground": z,
+            "v_mud": z,
+            "n_mud": z,
+            "t_reach": jnp.full_like(z, jnp.nan),
+            "bad": z,
+            "p_mud": jnp.zeros(s0.done.shape + (cpg.N_PARAMS,), jnp.float32),
+            "y0": y0,
+            "y": y0,
+        }
 
-        (s, acc), _ = jax.lax.scan(body, (s0, acc0), jnp.arange(n_steps))
-        acc["progress"] = s.info["prev_xy"][1] - s0.info["prev_xy"][1]
-        return acc
-
-    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
+    def update(self, acc, step):
+        s, nxt = step.state, step.next
+        y_next = env_lib.girdle_y(nxt.obs)
+        vy = (y_next - env_lib.girdle_y(s.obs)) / self.dt
+        ok = nxt.info["bad_state"] == 0
+        mud = env_lib.in_mud(s.obs) & ok
+        ground = env_lib.on_ground(s.obs) & ok
+        t_now = (step.t + 1).astype(jnp.float32) * self.dt
+        just = jnp.isnan(acc["t_reach"]) & (y_next >= self.target)
+        return {
+            "v_ground": acc["v_ground"] + jnp.where(ground, vy, 0.0),
+            "n_ground": acc["n_ground"] + ground,
+            "v_mud": acc["v_mud"] + jnp.where(mud, vy, 0.0),
+            "n_mud": acc["n_mud"] + mud,
+            "t_reach": jnp.where(just, t_now, acc["t_reach"]),
+            "bad": acc["bad"] + (1.0 - ok),
+            "p_mud": acc["p_mud"] + jnp.where(mud[:, None], cpg.from_action(step.action), 0.0),
+            "y0": acc["y0"],
+            "y": y_next,
+        }
 
 
 def sweep(cfg: Config, controller, duration_s: float, *, chunk_size: int = 256, **grid):
@@ -116,8 +134,8 @@ def sweep(cfg: Config, controller, duration_s: float, *, chunk_size: int = 256, 
 
     Args:
       cfg: configuration (terrain values not in the grid, timing, task).
-      controller: CPG parameters [26], "paper_ground" / "paper_mud", a run directory, a checkpoint
-        .npz, actor weights or a `Controller` (see `salamander_mjx.controller`).
+      controller: anything `policy.load` accepts: CPG parameters [26], "paper_ground" /
+        "paper_mud" / "paper_switch", a run directory, a checkpoint .npz, actor weights, a `Policy`.
       duration_s: rollout length [s] (rounded to whole control steps, at least one).
       chunk_size: most envs per compiled call (bounds memory); rounded up to the device count.
       **grid: terrain parameter names (fields of `TerrainConfig`) with 1-D arrays of values.
@@ -134,38 +152,41 @@ def sweep(cfg: Config, controller, duration_s: float, *, chunk_size: int = 256, 
         raise ValueError(f"sweep: duration_s={float(duration_s)!r}: allowed: a finite number of seconds > 0")
     if int(chunk_size) < 1:
         raise ValueError(f"sweep: chunk_size={chunk_size!r}: allowed: an integer >= 1")
-    ctrl = as_controller(controller)
+    pol = policy_lib.load(controller)
     pts = grid_points(cfg, check_grid(cfg, grid))
     n = len(next(iter(pts.values()))) if pts else 1
-    n_steps = max(1, int(round(duration_s / (cfg.n_substeps * cfg.sim.sim_dt))))
-    n_dev = jax.device_count()
-    size = -(-min(int(chunk_size), n) // n_dev) * n_dev
+    env = rollout.env_for(cfg)
+    n_steps = rollout.n_steps_for(env, duration_s)
+    size = parallel.padded_size(min(int(chunk_size), n))
     base = terrain.TerrainParams.from_config(cfg.terrain)
-    fn = _sweep_fn(cfg, n_steps, ctrl.kind)
+    stats = _Stats(env.dt, cfg.task.target_distance)
     parts = []
     for lo in range(0, n, size):
         idx = np.minimum(np.arange(lo, lo + size), n - 1)  # pad the last chunk with its last point
         tp = base.batched(size, **{k: jnp.asarray(v[idx], jnp.float32) for k, v in pts.items()})
-        out = fn(ctrl.params, parallel.shard_envs(tp))
-        parts.append(jax.tree.map(lambda x: np.asarray(x)[: min(size, n - lo)], out))
+        out = rollout.run(env, pol, n_steps, terrain_params=tp, reduce=(stats.init, stats.update)).summary
+        parts.append(jax.tree.map(lambda x: x[: min(size, n - lo)], out))
     r = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    dt = cfg.n_substeps * cfg.sim.sim_dt
+    dt = env.dt
+    r["progress"] = r["y"] - r["y0"]
     with np.errstate(invalid="ignore", divide="ignore"):
         cols = {k: v for k, v in pts.items()}
-        cols.update({
-            "progress": r["progress"],
-            "mean_speed_ground": np.where(r["n_ground"] > 0, r["v_ground"] / r["n_ground"], np.nan),
-            "mean_speed_mud": np.where(r["n_mud"] > 0, r["v_mud"] / r["n_mud"], np.nan),
-            "reached": ~np.isnan(r["t_reach"]),
-            "time_to_target": r["t_reach"],
-            "time_in_mud": r["n_mud"] * dt,
-            "bad_state": r["bad"].astype(np.int64),
-        })
+        cols.update(
+            {
+                "progress": r["progress"],
+                "mean_speed_ground": np.where(r["n_ground"] > 0, r["v_ground"] / r["n_ground"], np.nan),
+                "mean_speed_mud": np.where(r["n_mud"] > 0, r["v_mud"] / r["n_mud"], np.nan),
+                "reached": ~np.isnan(r["t_reach"]),
+                "time_to_target": r["t_reach"],
+                "time_in_mud": r["n_mud"] * dt,
+                "bad_state": r["bad"].astype(np.int64),
+            }
+        )
         pm = np.where(r["n_mud"][:, None] > 0, r["p_mud"] / r["n_mud"][:, None], np.nan)
     for j, name in enumerate(cpg.PARAM_NAMES):
         cols[f"mud_{name}"] = pm[:, j]
     df = pd.DataFrame(cols)
-    df.attrs.update({"controller": ctrl.name, "duration_s": n_steps * dt, "grid": list(pts)})
+    df.attrs.update({"controller": pol.name, "duration_s": n_steps * dt, "grid": list(pts)})
     return df
 
 
@@ -180,7 +201,9 @@ def parse_range(text: str) -> np.ndarray:
             return np.linspace(float(a), float(b), k)
         return np.array([float(x) for x in text.split(",")])
     except ValueError:
-        raise ValueError(f"grid value {text!r}: expected start:stop:num (e.g. 0.05:1.5:64) or v1,v2,...") from None
+        raise ValueError(
+            f"grid value {text!r}: expected start:stop:num (e.g. 0.05:1.5:64) or v1,v2,..."
+        ) from None
 
 
 __all__ = ["METRICS", "check_grid", "grid_points", "parse_range", "sweep"]

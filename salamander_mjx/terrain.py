@@ -81,8 +81,10 @@ def contact_properties(tp: TerrainParams, y: jax.Array):
     mu = (1.0 - s) * tp.ground_friction + s * tp.mud_friction
     # Log-linear blend of stiffness and damping: they differ by orders of magnitude.
     k = jnp.exp((1.0 - s) * jnp.log(tp.ground_stiffness) + s * jnp.log(tp.mud_stiffness))
-    b = jnp.exp((1.0 - s) * jnp.log(jnp.maximum(tp.ground_damping, 1e-6))
-                + s * jnp.log(jnp.maximum(tp.mud_damping, 1e-6)))
+    b = jnp.exp(
+        (1.0 - s) * jnp.log(jnp.maximum(tp.ground_damping, 1e-6))
+        + s * jnp.log(jnp.maximum(tp.mud_damping, 1e-6))
+    )
     friction = jnp.stack([mu, jnp.full_like(mu, 0.005), jnp.full_like(mu, 1e-4)], axis=-1)
     solref = jnp.stack([-k, -b], axis=-1)
     return friction, solref
@@ -113,8 +115,9 @@ def apply_to_model(model, tp: TerrainParams, idx, geom_xpos: jax.Array, foot_rad
     )
 
 
-def point_velocity(cvel: jax.Array, subtree_com: jax.Array, bodies: np.ndarray, root: int,
-                   points: jax.Array) -> jax.Array:
+def point_velocity(
+    cvel: jax.Array, subtree_com: jax.Array, bodies: np.ndarray, root: int, points: jax.Array
+) -> jax.Array:
     """World linear velocity [n, 3] of points [n, 3] fixed to `bodies` [n] (MuJoCo c-frame)."""
     ang, lin = cvel[bodies, :3], cvel[bodies, 3:]
     return lin + jnp.cross(ang, points - subtree_com[root])

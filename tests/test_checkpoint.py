@@ -8,8 +8,11 @@ from salamander_mjx import checkpoint
 
 
 def _state(n=4):
-    return {"actor": [jnp.arange(6.0).reshape(2, 3)], "buf": {"pos": jnp.int32(3), "data": jnp.ones((n, 2))},
-            "key": jnp.array([1, 2], jnp.uint32)}
+    return {
+        "actor": [jnp.arange(6.0).reshape(2, 3)],
+        "buf": {"pos": jnp.int32(3), "data": jnp.ones((n, 2))},
+        "key": jnp.array([1, 2], jnp.uint32),
+    }
 
 
 def test_roundtrip_bitwise_and_latest(tmp_path):
@@ -35,7 +38,7 @@ def test_corrupt_file_refused(tmp_path):
 
 def test_incompatible_shape_names_the_leaf(tmp_path):
     p = checkpoint.save(tmp_path, 1, _state(n=4), {})
-    with pytest.raises(ValueError, match=r"incompatible leaf \['buf'\]\['data'\].*\[4, 2\].*\[8, 2\]"):
+    with pytest.raises(ValueError, match=r"incompatible leaf buf/data: .*\[4, 2\].*\[8, 2\]"):
         checkpoint.load(p, _state(n=8))
 
 
@@ -45,3 +48,12 @@ def test_incompatible_structure_refused(tmp_path):
     other["extra"] = jnp.zeros(1)
     with pytest.raises(ValueError, match="incompatible structure"):
         checkpoint.load(p, other)
+
+
+def test_leaves_are_stored_and_read_by_name(tmp_path):
+    """Leaves are stored under their key path joined by "/", and read back by that name."""
+    p = checkpoint.save(tmp_path, 1, _state(n=4), {})
+    names = checkpoint.leaf_names(_state(n=4))
+    assert "buf/data" in names
+    got = checkpoint.read_leaves(p, ["buf/data", "no/such/leaf"])
+    assert set(got) == {"buf/data"} and got["buf/data"].shape == (4, 2)

@@ -25,18 +25,21 @@ def test_unknown_section():
         sm.load_config("default", ["terrian.mud_friction=0.3"])
 
 
-@pytest.mark.parametrize("override, field", [
-    ("terrain.mud_friction=-1", "terrain.mud_friction=-1.0"),
-    ("sim.sim_dt=0", "sim.sim_dt=0.0"),
-    ("terrain.transition_width=0", "terrain.transition_width=0.0"),
-    ("cpg.saturation=soft", "cpg.saturation='soft'"),
-    ("sim.iterations=2.5", "sim.iterations=2.5"),
-    ("terrain.mud_friction=abc", "terrain.mud_friction='abc'"),
-    ("terrain.mud_friction=.nan", "terrain.mud_friction=nan"),
-    ("ddpg.critics=3", "ddpg.critics=3"),
-    ("ddpg.n_step=0", "ddpg.n_step=0"),
-    ("ddpg.policy_delay=0", "ddpg.policy_delay=0"),
-])
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("terrain.mud_friction=-1", "terrain.mud_friction=-1.0"),
+        ("sim.sim_dt=0", "sim.sim_dt=0.0"),
+        ("terrain.transition_width=0", "terrain.transition_width=0.0"),
+        ("cpg.saturation=soft", "cpg.saturation='soft'"),
+        ("sim.iterations=2.5", "sim.iterations='2.5'"),
+        ("terrain.mud_friction=abc", "terrain.mud_friction='abc'"),
+        ("terrain.mud_friction=.nan", "terrain.mud_friction='.nan'"),
+        ("terrain.mud_friction=nan", "terrain.mud_friction=nan"),
+        ("ddpg.critics=3", "ddpg.critics=3"),
+        ("ddpg.updates_per_step=-1", "ddpg.updates_per_step=-1"),
+    ],
+)
 def test_bad_value_names_field_value_and_allowed(override, field):
     with pytest.raises(ConfigError) as e:
         sm.load_config("default", [override])
@@ -50,8 +53,8 @@ def test_cross_field_checks():
         sm.load_config("default", ["sim.ctrl_dt=0.013"])
     with pytest.raises(ConfigError, match="terrain.mud_end=1.0: must be greater"):
         sm.load_config("default", ["terrain.mud_end=1.0"])
-    with pytest.raises(ConfigError, match="train.reset_y_max=4.0: must be less than task.target_distance=4.0"):
-        sm.load_config("default", ["train.reset_y_max=4"])
+    with pytest.raises(ConfigError, match="ddpg.batch_size=4096: must not exceed ddpg.replay_capacity=2000"):
+        sm.load_config("smoke", ["ddpg.batch_size=4096"])
 
 
 def test_unknown_preset_lists_presets():
@@ -65,8 +68,72 @@ def test_every_field_documented():
 
 
 def test_cli_bad_override_exits_nonzero_with_one_line():
-    p = subprocess.run([sys.executable, "-m", "experiments.open_loop", "terrain.mud_friction=-3"],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "experiments.open_loop", "terrain.mud_friction=-3"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2
     err = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert len(err) == 1 and "terrain.mud_friction=-3.0" in err[0], p.stderr
+
+
+@pytest.mark.parametrize(
+    "override, field, want",
+    [
+        ("ddpg.actor_lr=1e-4", "actor_lr", 1e-4),
+        ("ddpg.actor_lr=3E-2", "actor_lr", 3e-2),
+        ("terrain.mud_friction=.5", "mud_friction", 0.5),
+        ("terrain.mud_start=-2", "mud_start", -2.0),
+        ("terrain.mud_start=-2.5e0", "mud_start", -2.5),
+        ("ddpg.updates_per_step=3E2", "updates_per_step", 300),
+        ("ddpg.updates_per_step=300", "updates_per_step", 300),
+        ("train.total_env_steps=1_000", "total_env_steps", 1000),
+    ],
+)
+def test_override_numbers_as_a_user_types_them(override, field, want):
+    cfg = sm.load_config("default", [override])
+    section = getattr(cfg, override.split(".")[0])
+    got = getattr(section, field)
+    assert got == want and type(got) is type(want)
+
+
+def test_yaml_1_1_number_strings_in_a_file_are_numbers(tmp_path):
+    """YAML 1.1 reads 1e-4 (no dot) as a string; a preset file may still write it so."""
+    p = tmp_path / "mine.yaml"
+    p.write_text("ddpg:\n  actor_lr: 1e-4\n  updates_per_step: 1e2\n")
+    cfg = sm.load_config(str(p))
+    assert cfg.ddpg.actor_lr == 1e-4 and cfg.ddpg.updates_per_step == 100
+
+
+def test_bool_and_string_overrides():
+    from salamander_mjx.config import parse_value
+
+    assert parse_value("x", "true", bool) is True and parse_value("x", "False", bool) is False
+    with pytest.raises(ConfigError, match="x='maybe'.*true or false"):
+        parse_value("x", "maybe", bool)
+    assert sm.load_config("default", ["task.reward=eq11"]).task.reward == "eq11"
+
+
+def test_default_is_the_dataclass_defaults():
+    """One source of defaults: load_config("default") is Config() itself."""
+    assert sm.load_config("default") == sm.Config()
+
+
+@pytest.mark.parametrize(
+    "key",
+    [
+        "ddpg.n_step",
+        "ddpg.policy_delay",
+        "ddpg.smooth_weight",
+        "ddpg.critic_state",
+        "ddpg.anchor_ground_factor",
+        "train.reset_y_max",
+        "robot.limb_motor_damping",
+    ],
+)
+def test_removed_options_are_refused_by_name(key):
+    """Options measured not to help were removed (docs/learning.md keeps their measurements)."""
+    with pytest.raises(ConfigError, match=f"unknown config key {key.split('.')[0]}.'{key.split('.')[1]}'"):
+        sm.load_config("default", [f"{key}=1"])

@@ -104,8 +104,9 @@ def test_locked_frequency_follows_limbs():
     assert 0.55 < f[16] < 0.65
 
 
-@pytest.mark.parametrize("d, body_on, limb_on", [(0.5, False, False), (2.0, True, True),
-                                                   (4.0, True, False), (5.5, False, False)])
+@pytest.mark.parametrize(
+    "d, body_on, limb_on", [(0.5, False, False), (2.0, True, True), (4.0, True, False), (5.5, False, False)]
+)
 def test_drive_saturation(d, body_on, limb_on):
     for cfg in (CPGConfig(saturation="hard"), CPGConfig(saturation="smooth")):
         p = np.array(cpg.PAPER_GROUND)
@@ -164,7 +165,9 @@ def _rk4_numpy(params, n, dt):
         k2 = f(*(x + 0.5 * dt * k for x, k in zip((th, r, rd), k1)))
         k3 = f(*(x + 0.5 * dt * k for x, k in zip((th, r, rd), k2)))
         k4 = f(*(x + dt * k for x, k in zip((th, r, rd), k3)))
-        th, r, rd = (x + dt / 6 * (a + 2 * b + 2 * c + e) for x, a, b, c, e in zip((th, r, rd), k1, k2, k3, k4))
+        th, r, rd = (
+            x + dt / 6 * (a + 2 * b + 2 * c + e) for x, a, b, c, e in zip((th, r, rd), k1, k2, k3, k4)
+        )
     return th, r
 
 

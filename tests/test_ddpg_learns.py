@@ -7,13 +7,14 @@ import jax.numpy as jnp
 from salamander_mjx.ddpg import learner, networks, noise, replay
 
 DT, N_ENVS, HORIZON = 0.1, 64, 40
+HEADS = (True,)  # one tanh output head
 
 
 def _step(s, a):
     x, v = s[:, 0], s[:, 1]
     v = v + DT * a[:, 0]
     x = x + DT * v
-    r = -(x ** 2) - 0.1 * v ** 2 - 0.01 * a[:, 0] ** 2
+    r = -(x**2) - 0.1 * v**2 - 0.01 * a[:, 0] ** 2
     return jnp.stack([x, v], 1), r
 
 
@@ -21,7 +22,7 @@ def _eval(actor, key):
     s = jax.random.uniform(key, (256, 2), minval=-1.0, maxval=1.0) * jnp.array([1.0, 0.0])
     ret = 0.0
     for _ in range(HORIZON):
-        s, r = _step(s, networks.actor_apply(actor, s))
+        s, r = _step(s, networks.actor_apply(actor, s, HEADS))
         ret += r
     return float(jnp.mean(ret)), float(jnp.mean(jnp.abs(s[:, 0])))
 
@@ -43,10 +44,10 @@ def test_ddpg_point_mass_reaches_goal():
             st, buf, s, x_noise = carry
             kn, ks = jax.random.split(k)
             x_noise = noise.ou_step(x_noise, kn, 0.0, 0.5, 0.6, DT)
-            a = jnp.clip(networks.actor_apply(st.actor, s) + x_noise, -1.0, 1.0)
+            a = jnp.clip(networks.actor_apply(st.actor, s, HEADS) + x_noise, -1.0, 1.0)
             s2, r = _step(s, a)
-            buf = replay.replay_add(buf, replay.Transition(s, a, r, s2, jnp.zeros(N_ENVS), jnp.ones(N_ENVS)))
-            st, _ = learner.update(st, replay.replay_sample(buf, ks, 256), hp)
+            buf = replay.replay_add(buf, replay.Transition(s, a, r, s2, jnp.zeros(N_ENVS)))
+            st, _ = learner.update(st, replay.replay_sample(buf, ks, 256), hp, HEADS)
             return (st, buf, s2, x_noise), None
 
         (st, buf, _, _), _ = jax.lax.scan(body, (st, buf, s, x_noise), jax.random.split(key, HORIZON))

@@ -9,6 +9,13 @@ import optax  # test-only reference
 import pytest
 
 from salamander_mjx.ddpg import learner, losses, networks, noise, optim, replay
+from salamander_mjx.env import ACTION_SPEC
+
+H = ACTION_SPEC.tanh_heads  # the actor's output heads (static)
+
+
+def _update(st, b, hp, train_actor=True):
+    return learner.update(st, b, hp, H, train_actor)
 
 
 def _tree(key):
@@ -46,7 +53,9 @@ def test_adam_matches_optax_over_100_steps():
 def test_adam_minimises_a_parabola():
     p = {"x": jnp.array([3.0, -2.0])}
     st = optim.adam_init(p)
-    step = jax.jit(lambda p, st: optim.adam_update(jax.grad(lambda q: jnp.sum((q["x"] - 1.0) ** 2))(p), st, p, 0.05))
+    step = jax.jit(
+        lambda p, st: optim.adam_update(jax.grad(lambda q: jnp.sum((q["x"] - 1.0) ** 2))(p), st, p, 0.05)
+    )
     for _ in range(500):
         p, st = step(p, st)
     np.testing.assert_allclose(np.asarray(p["x"]), [1.0, 1.0], atol=3e-2)
@@ -65,8 +74,13 @@ def test_soft_update_closed_form(tau):
 
 def _batch(rng, n, start):
     r = np.arange(start, start + n, dtype=np.float32)
-    return replay.Transition(np.tile(r[:, None], (1, 7)), np.tile(r[:, None], (1, 26)), r,
-                             np.tile(r[:, None], (1, 7)), np.zeros(n, np.float32), np.ones(n, np.float32))
+    return replay.Transition(
+        np.tile(r[:, None], (1, 7)),
+        np.tile(r[:, None], (1, 26)),
+        r,
+        np.tile(r[:, None], (1, 7)),
+        np.zeros(n, np.float32),
+    )
 
 
 def test_replay_ring_buffer_against_deque_model():
@@ -85,8 +99,11 @@ def test_replay_ring_buffer_against_deque_model():
         model.extend(float(x) for x in np.arange(start, start + n)[~bad])
         start += n
         assert int(st.size) == len(model)
-        stored = sorted(np.asarray(st.data.reward)[: int(st.size)].tolist()) if int(st.size) < cap \
+        stored = (
+            sorted(np.asarray(st.data.reward)[: int(st.size)].tolist())
+            if int(st.size) < cap
             else sorted(np.asarray(st.data.reward).tolist())
+        )
         assert stored == sorted(model)
         assert np.all(np.isfinite(np.asarray(st.data.reward)))
     s = replay.replay_sample(st, jax.random.PRNGKey(0), 500)
@@ -103,18 +120,15 @@ def test_td_target_by_hand():
     key = jax.random.PRNGKey(5)
     actor, critic = networks.actor_init(key, 7, 26, (8,)), networks.critic_init(key, 7, 26, (8,))
     obs = jnp.ones((2, 7))
-    b = replay.Transition(obs, jnp.zeros((2, 26)), jnp.array([1.0, 2.0]), obs, jnp.array([0.0, 1.0]), jnp.ones(2))
-    q_next = networks.critic_apply(critic, obs, networks.actor_apply(actor, obs))
-    y = losses.td_target(b, actor, critic, 0.99)
+    b = replay.Transition(obs, jnp.zeros((2, 26)), jnp.array([1.0, 2.0]), obs, jnp.array([0.0, 1.0]))
+    q_next = networks.critic_apply(critic, obs, networks.actor_apply(actor, obs, H))
+    y = losses.td_target(b, actor, critic, 0.99, H)
     np.testing.assert_allclose(np.asarray(y), [1.0 + 0.99 * float(q_next[0]), 2.0], rtol=1e-6)
-    # An n-step transition (horizon h) bootstraps with gamma^h.
-    y3 = losses.td_target(b._replace(horizon=jnp.array([3.0, 3.0])), actor, critic, 0.99)
-    np.testing.assert_allclose(np.asarray(y3), [1.0 + 0.99 ** 3 * float(q_next[0]), 2.0], rtol=1e-6)
 
 
 def test_actor_output_heads_and_range():
-    actor = networks.actor_init(jax.random.PRNGKey(6))
-    a = networks.actor_apply(actor, 100.0 * jax.random.normal(jax.random.PRNGKey(7), (64, 7)))
+    actor = networks.actor_init(jax.random.PRNGKey(6), 7, 26)
+    a = networks.actor_apply(actor, 100.0 * jax.random.normal(jax.random.PRNGKey(7), (64, 7)), H)
     assert a.shape == (64, 26) and float(jnp.max(jnp.abs(a))) <= 1.0
 
 
@@ -126,18 +140,22 @@ def test_actor_update_follows_critic_gradient_only():
     c = jnp.where(jnp.arange(26) % 2 == 0, 1.0, -1.0)
     lin = [{"w": jnp.concatenate([jnp.zeros((7, 1)), c[:, None]]), "b": jnp.zeros(1)}]
     obs = jax.random.normal(key, (32, 7))
-    a0 = networks.actor_apply(st.actor, obs)
-    g = jax.grad(losses.actor_loss)(st.actor, lin, obs)
+    a0 = networks.actor_apply(st.actor, obs, H)
+    g = jax.grad(losses.actor_loss)(st.actor, lin, obs, H)
     actor, _ = optim.adam_update(g, optim.adam_init(st.actor), st.actor, 1e-2)
-    moved = jnp.mean(networks.actor_apply(actor, obs) - a0, axis=0)
+    moved = jnp.mean(networks.actor_apply(actor, obs, H) - a0, axis=0)
     assert np.all(np.sign(np.asarray(moved)) == np.sign(np.asarray(c)))
 
 
 def _random_batch(key, n=32):
     k = jax.random.split(key, 3)
-    return replay.Transition(jax.random.normal(k[0], (n, 7)), jnp.tanh(jax.random.normal(k[1], (n, 26))),
-                             jax.random.normal(k[2], (n,)), jax.random.normal(k[0], (n, 7)) + 1.0, jnp.zeros(n),
-                             jnp.ones(n))
+    return replay.Transition(
+        jax.random.normal(k[0], (n, 7)),
+        jnp.tanh(jax.random.normal(k[1], (n, 26))),
+        jax.random.normal(k[2], (n,)),
+        jax.random.normal(k[0], (n, 7)) + 1.0,
+        jnp.zeros(n),
+    )
 
 
 @pytest.mark.parametrize("traced", [True, False])
@@ -150,17 +168,19 @@ def test_critic_warmup_freezes_the_actor_side(train_actor, traced):
     st = learner.init(key, 7, 26, hidden=(16,))
     b = _random_batch(key)
     if traced:
-        new, m = jax.jit(learner.update)(st, b, learner.Hyperparams(), jnp.asarray(train_actor))
+        new, m = jax.jit(_update)(st, b, learner.Hyperparams(), jnp.asarray(train_actor))
     else:
-        new, m = jax.jit(learner.update, static_argnums=3)(st, b, learner.Hyperparams(), train_actor)
+        new, m = jax.jit(_update, static_argnums=3)(st, b, learner.Hyperparams(), train_actor)
     same = lambda x, y: all(np.array_equal(a, c) for a, c in zip(jax.tree.leaves(x), jax.tree.leaves(y)))  # noqa: E731
     assert not same(new.critic, st.critic) and not same(new.target_critic, st.target_critic)
     for name in ("actor", "actor_opt", "target_actor"):
         assert same(getattr(new, name), getattr(st, name)) == (not train_actor), name
     assert float(m["actor_trained"]) == float(train_actor)
     assert (float(m["actor_loss"]) == 0.0) == (not train_actor)
-    ref, _ = jax.jit(learner.update)(st, b, learner.Hyperparams(), jnp.asarray(not train_actor))
-    np.testing.assert_allclose(np.asarray(new.critic[0]["w"]), np.asarray(ref.critic[0]["w"]), rtol=1e-6, atol=1e-7)
+    ref, _ = jax.jit(_update)(st, b, learner.Hyperparams(), jnp.asarray(not train_actor))
+    np.testing.assert_allclose(
+        np.asarray(new.critic[0]["w"]), np.asarray(ref.critic[0]["w"]), rtol=1e-6, atol=1e-7
+    )
 
 
 def test_update_metrics_are_the_critic_on_the_batch_before_the_update():
@@ -168,40 +188,19 @@ def test_update_metrics_are_the_critic_on_the_batch_before_the_update():
     key = jax.random.PRNGKey(12)
     st = learner.init(key, 7, 26, hidden=(16,), n_critics=2)
     b = _random_batch(jax.random.PRNGKey(13), 64)
-    _, m = learner.update(st, b, learner.Hyperparams(), True)
+    _, m = _update(st, b, learner.Hyperparams(), True)
     q = np.asarray(networks.critic_apply(st.critic, b.obs, b.action))
     np.testing.assert_allclose(float(m["q_mean"]), q.mean(), rtol=1e-5)
     np.testing.assert_allclose(float(m["q_max"]), q.max(), rtol=1e-5)
 
 
-def test_actor_trains_after_the_warmup_on_every_delayed_update():
-    """actor_trains: never in the warm-up, then every update (delay 1) or every second one (2, TD3),
-    counted from the end of the warm-up; the same traced and untraced."""
+def test_actor_trains_after_the_critic_warmup():
+    """actor_trains: never during the critic warm-up, then on every update; traced or not."""
     idx = np.arange(12)
-    np.testing.assert_array_equal(learner.actor_trains(idx, 4, 1), idx >= 4)
-    np.testing.assert_array_equal(learner.actor_trains(idx, 4, 2),
-                                  [False] * 4 + [True, False] * 4)
-    np.testing.assert_array_equal(np.asarray(jax.jit(lambda i: learner.actor_trains(i, 3, 3))(jnp.asarray(idx))),
-                                  [False] * 3 + [True, False, False] * 3)
-    # The target critic: every update in the warm-up, then with the actor (TD3); always for delay 1.
-    np.testing.assert_array_equal(learner.critic_target_moves(idx, 4, 2), [True] * 4 + [True, False] * 4)
-    assert learner.critic_target_moves(idx, 4, 1) is True
-
-
-def test_update_can_keep_the_target_critic():
-    """update_critic_target=False: the critic learns, its target stays bitwise; True moves it."""
-    key = jax.random.PRNGKey(14)
-    st = learner.init(key, 7, 26, hidden=(16,))
-    b = _random_batch(key)
-    f = jax.jit(learner.update)
-    kept, _ = f(st, b, learner.Hyperparams(), jnp.asarray(True), jnp.asarray(False))
-    moved, _ = f(st, b, learner.Hyperparams(), jnp.asarray(True), jnp.asarray(True))
-    for a, c in zip(jax.tree.leaves(kept.target_critic), jax.tree.leaves(st.target_critic)):
-        np.testing.assert_array_equal(a, c)
-    assert any(not np.array_equal(a, c) for a, c in zip(jax.tree.leaves(moved.target_critic),
-                                                         jax.tree.leaves(st.target_critic)))
-    for a, c in zip(jax.tree.leaves(kept.critic), jax.tree.leaves(moved.critic)):
-        np.testing.assert_array_equal(a, c)
+    np.testing.assert_array_equal(learner.actor_trains(idx, 4), idx >= 4)
+    np.testing.assert_array_equal(
+        np.asarray(jax.jit(lambda i: learner.actor_trains(i, 3))(jnp.asarray(idx))), idx >= 3
+    )
 
 
 def test_anchor_term_pulls_the_actor_back_to_its_pre_trained_outputs():
@@ -212,66 +211,20 @@ def test_anchor_term_pulls_the_actor_back_to_its_pre_trained_outputs():
     obs = jax.random.normal(key, (64, 7))
     flat = [{"w": jnp.zeros((33, 1)), "b": jnp.zeros(1)}]
     moved = jax.tree.map(lambda x: x + 0.3, st.actor)
-    dist = lambda p: float(jnp.mean(jnp.sum((networks.actor_apply(p, obs) - networks.actor_apply(st.anchor, obs)) ** 2, -1)))  # noqa: E731
-    np.testing.assert_allclose(float(losses.actor_loss(moved, flat, obs, st.anchor, 2.0)), 2.0 * dist(moved), rtol=1e-5)
-    assert float(losses.actor_loss(moved, flat, obs, st.anchor, 0.0)) == 0.0
+    dist = lambda p: float(
+        jnp.mean(
+            jnp.sum((networks.actor_apply(p, obs, H) - networks.actor_apply(st.anchor, obs, H)) ** 2, -1)
+        )
+    )  # noqa: E731
+    np.testing.assert_allclose(
+        float(losses.actor_loss(moved, flat, obs, H, st.anchor, 2.0)), 2.0 * dist(moved), rtol=1e-5
+    )
+    assert float(losses.actor_loss(moved, flat, obs, H, st.anchor, 0.0)) == 0.0
     p, opt = moved, optim.adam_init(moved)
     for _ in range(50):
-        g = jax.grad(losses.actor_loss)(p, flat, obs, st.anchor, 2.0)
+        g = jax.grad(losses.actor_loss)(p, flat, obs, H, st.anchor, 2.0)
         p, opt = optim.adam_update(g, opt, p, 1e-2)
     assert dist(p) < 0.2 * dist(moved)
-
-
-def test_anchor_weight_by_terrain():
-    """anchor_ground_factor f: weight lambda * f on ground states (obs[GROUND_OBS] = 1), lambda in
-    mud; the loss is the per-state weighted mean; with a flat critic Adam pulls the ground outputs
-    back and leaves the mud outputs where they are when lambda_mud = 0; f = 1 is the scalar weight."""
-    key = jax.random.PRNGKey(12)
-    st = learner.init(key, 7, 26, hidden=(16,))
-    ground = jnp.tile(jnp.array([1.0, 0, 0, 0.1, 0.5, 0, 0.1]), (8, 1))
-    mud = jnp.tile(jnp.array([0.0, 1, 0, 0.1, 3.0, 0, 0.05]), (8, 1))
-    obs = jnp.concatenate([ground, mud])
-    w = learner.anchor_weights(obs, learner.Hyperparams(anchor_weight=0.5, anchor_ground_factor=4.0))
-    np.testing.assert_allclose(np.asarray(w), [2.0] * 8 + [0.5] * 8)
-    assert learner.anchor_weights(obs, learner.Hyperparams(anchor_weight=0.5)) == 0.5
-    flat = [{"w": jnp.zeros((33, 1)), "b": jnp.zeros(1)}]
-    moved = jax.tree.map(lambda x: x + 0.3, st.actor)
-    d = np.asarray(jnp.sum((networks.actor_apply(moved, obs) - networks.actor_apply(st.anchor, obs)) ** 2, -1))
-    np.testing.assert_allclose(float(losses.actor_loss(moved, flat, obs, st.anchor, w)),
-                               float(np.mean(np.asarray(w) * d)), rtol=1e-5)
-    hp = learner.Hyperparams(anchor_weight=0.0, anchor_ground_factor=1e3)  # only ground anchored
-    np.testing.assert_allclose(np.asarray(learner.anchor_weights(obs, hp)), [0.0] * 16)
-    hp = learner.Hyperparams(anchor_weight=1.0, anchor_ground_factor=0.0)  # only mud anchored
-    np.testing.assert_allclose(np.asarray(learner.anchor_weights(obs, hp)), [0.0] * 8 + [1.0] * 8)
-
-
-def test_temporal_smoothness_term_by_hand_and_it_pulls_consecutive_actions_together():
-    """smooth_weight lambda_T adds lambda_T * mean sum (mu(s) - mu(s'))^2 to the actor loss; with a
-    flat critic Adam shrinks the gap between consecutive actions; 0 (the default) leaves the loss
-    and the update as they were."""
-    key = jax.random.PRNGKey(13)
-    st = learner.init(key, 7, 26, hidden=(16,))
-    k1, k2 = jax.random.split(key)
-    obs, nxt = jax.random.normal(k1, (32, 7)), jax.random.normal(k2, (32, 7))
-    flat = [{"w": jnp.zeros((33, 1)), "b": jnp.zeros(1)}]
-    gap = lambda p: float(jnp.mean(jnp.sum((networks.actor_apply(p, obs) - networks.actor_apply(p, nxt)) ** 2, -1)))  # noqa: E731
-    wild = jax.tree.map(lambda x: 10.0 * x, st.actor)  # outputs that differ a lot between states
-    np.testing.assert_allclose(float(losses.actor_loss(wild, flat, obs, None, 0.0, nxt, 3.0)), 3.0 * gap(wild), rtol=1e-5)
-    assert gap(wild) > 0.1
-    p, opt = wild, optim.adam_init(wild)
-    for _ in range(50):
-        g = jax.grad(losses.actor_loss)(p, flat, obs, None, 0.0, nxt, 3.0)
-        p, opt = optim.adam_update(g, opt, p, 3e-3)
-    assert gap(p) < 0.3 * gap(wild)
-    b = replay.Transition(obs, jnp.zeros((32, 26)), jnp.zeros(32), nxt, jnp.zeros(32), jnp.ones(32))
-    plain, _ = learner.update(st, b, learner.Hyperparams(anchor_weight=0.1), True)
-    # a traced weight of 0 computes the term and adds nothing
-    off, _ = jax.jit(learner.update, static_argnums=3)(st, b, learner.Hyperparams(anchor_weight=0.1,
-                                                                                   smooth_weight=jnp.float32(0.0)), True)
-    on, _ = learner.update(st, b, learner.Hyperparams(anchor_weight=0.1, smooth_weight=1.0), True)
-    for x, y in zip(jax.tree.leaves(plain.actor), jax.tree.leaves(off.actor)):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=0, atol=1e-6)
-    assert max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(jax.tree.leaves(plain.actor), jax.tree.leaves(on.actor))) > 0
 
 
 def test_ou_noise_mean_reverts_to_mu():
@@ -292,13 +245,15 @@ def test_critic_pair_td_target_takes_the_smaller_target_q():
     pair = networks.critic_init(key, 7, 26, (8,), n_critics=2)
     assert networks.num_critics(pair) == 2
     obs = jax.random.normal(key, (5, 7))
-    b = replay.Transition(obs, jnp.zeros((5, 26)), jnp.arange(5.0), obs, jnp.zeros(5), jnp.ones(5))
-    a_next = networks.actor_apply(actor, obs)
+    b = replay.Transition(obs, jnp.zeros((5, 26)), jnp.arange(5.0), obs, jnp.zeros(5))
+    a_next = networks.actor_apply(actor, obs, H)
     q1, q2 = (networks.critic_apply(jax.tree.map(lambda x, i=i: x[i], pair), obs, a_next) for i in (0, 1))
     assert not np.allclose(np.asarray(q1), np.asarray(q2))  # independent initialisations
-    y = losses.td_target(b, actor, pair, 0.9)
+    y = losses.td_target(b, actor, pair, 0.9, H)
     np.testing.assert_allclose(np.asarray(y), np.arange(5.0) + 0.9 * np.minimum(q1, q2), rtol=1e-6, atol=1e-7)
-    np.testing.assert_allclose(np.asarray(networks.critic_apply(pair, obs, a_next)), np.asarray(q1), rtol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(networks.critic_apply(pair, obs, a_next)), np.asarray(q1), rtol=1e-6
+    )
     yc = jnp.ones(5)
     l1, l2 = (float(losses.critic_loss(jax.tree.map(lambda x, i=i: x[i], pair), b, yc)) for i in (0, 1))
     np.testing.assert_allclose(float(losses.critic_loss(pair, b, yc)), l1 + l2, rtol=1e-6)
@@ -308,9 +263,16 @@ def test_update_with_a_critic_pair_trains_both():
     key = jax.random.PRNGKey(12)
     st = learner.init(key, 7, 26, hidden=(16,), n_critics=2)
     k = jax.random.split(key, 3)
-    b = replay.Transition(jax.random.normal(k[0], (32, 7)), jnp.tanh(jax.random.normal(k[1], (32, 26))),
-                          jax.random.normal(k[2], (32,)), jax.random.normal(k[0], (32, 7)), jnp.zeros(32), jnp.ones(32))
-    new, m = jax.jit(learner.update)(st, b, learner.Hyperparams())
+    b = replay.Transition(
+        jax.random.normal(k[0], (32, 7)),
+        jnp.tanh(jax.random.normal(k[1], (32, 26))),
+        jax.random.normal(k[2], (32,)),
+        jax.random.normal(k[0], (32, 7)),
+        jnp.zeros(32),
+    )
+    new, m = jax.jit(_update)(st, b, learner.Hyperparams())
     for i in (0, 1):
         assert not np.array_equal(np.asarray(new.critic[0]["w"][i]), np.asarray(st.critic[0]["w"][i]))
-    assert jax.tree.map(jnp.shape, new) == jax.tree.map(jnp.shape, st) and np.isfinite(float(m["critic_loss"]))
+    assert jax.tree.map(jnp.shape, new) == jax.tree.map(jnp.shape, st) and np.isfinite(
+        float(m["critic_loss"])
+    )

@@ -8,7 +8,6 @@ from brax import envs
 from mujoco import mjx
 
 import salamander_mjx as sm
-from salamander_mjx.ddpg.learner import GROUND_OBS
 
 N = 4
 
@@ -38,8 +37,8 @@ def test_shapes_finite_and_four_mud_frictions_in_one_call(small_env, batched_ste
     for leaf in jax.tree.leaves((s.obs, s.reward, s.pipeline_state.qpos, s.pipeline_state.qvel)):
         assert np.all(np.isfinite(np.asarray(leaf)))
     np.testing.assert_array_equal(np.asarray(s.info["terrain"].mud_friction), mu.astype(np.float32))
-    np.testing.assert_array_equal(np.asarray(s.obs[:, :3]), np.tile([0.0, 1.0, 0.0], (N, 1)))  # in mud
-    y = np.asarray(s.obs[:, 3:5])
+    np.testing.assert_array_equal(np.asarray(sm.env.in_mud(s.obs)), [True] * N)  # in mud
+    y = np.asarray(sm.env.girdle_xy(s.obs))
     assert len({round(float(v), 6) for v in y[:, 1]}) == N  # each friction gives its own motion
     assert np.all(np.asarray(s.info["bad_state"]) == 0)
 
@@ -77,9 +76,9 @@ def test_step_traced_once_reset_and_step_avals_equal(small_env, batched_reset):
 def test_env_reward_is_its_configured_task_reward(small_env, batched_step, batched_reset):
     s = _reset(small_env, batched_reset)
     for _ in range(10):
-        prev = np.asarray(s.obs[:, 3:5])
+        prev = np.asarray(sm.env.girdle_xy(s.obs))
         s = batched_step(s, _actions())
-    want = sm.env.task_reward(small_env.cfg.task.reward, s.obs[:, 3:5].T, prev.T, small_env.dt)
+    want = sm.env.task_reward(small_env.cfg.task.reward, sm.env.girdle_xy(s.obs).T, prev.T, small_env.dt)
     np.testing.assert_allclose(np.asarray(s.reward), np.asarray(want), rtol=1e-5, atol=1e-6)
 
 
@@ -97,34 +96,11 @@ def test_progress_reward_telescopes_and_ignores_sway():
     path = np.stack([0.1 * np.sin(2 * np.pi * 0.9 * t) + 0.02 * t, 0.05 * t], axis=1).astype(np.float32)
     r = jax.vmap(lambda a, b: sm.env.task_reward("progress", a, b, 0.1))(path[1:], path[:-1])
     end, start = path[-1], path[0]
-    np.testing.assert_allclose(float(jnp.sum(r)) * 0.1, (end[1] - abs(end[0])) - (start[1] - abs(start[0])), atol=1e-5)
+    np.testing.assert_allclose(
+        float(jnp.sum(r)) * 0.1, (end[1] - abs(end[0])) - (start[1] - abs(start[0])), atol=1e-5
+    )
     r11 = jax.vmap(lambda a, b: sm.env.task_reward("eq11", a, b, 0.1))(path[1:], path[:-1])
     assert float(jnp.mean(r)) > 0.0 > float(jnp.mean(r11))
-
-
-def test_progress_com_reward_is_the_centre_of_mass_progress():
-    """task.reward=progress_com pays (dy - d|x|)/dt of the whole robot's centre of mass (MJX's
-    subtree_com of the world body) between the states before and after each step, not of the
-    girdle midpoint; its sum telescopes to the centre of mass's own (y - |x|) change."""
-    env = sm.make_env(sm.load_config("default", ["sim.ctrl_dt=0.05", "task.reset_phase_noise=0",
-                                                 "task.reward=progress_com"]))
-    step = jax.jit(env.step)
-    s = env.reset(jax.random.PRNGKey(0))
-    a = sm.cpg.to_action(sm.cpg.PAPER_GROUND)
-    start = np.asarray(s.pipeline_state.subtree_com[0, :2])
-    rewards, girdle = [], []
-    for _ in range(30):
-        prev_obs = np.asarray(s.obs[3:5])
-        s = step(s, a)
-        rewards.append(float(s.reward))
-        girdle.append(float(sm.env.task_reward("progress", s.obs[3:5], prev_obs, env.ctrl_dt)))
-    end = np.asarray(s.pipeline_state.subtree_com[0, :2])
-    total = np.sum(rewards) * env.ctrl_dt
-    np.testing.assert_allclose(total, (end[1] - abs(end[0])) - (start[1] - abs(start[0])), atol=1e-5)
-    # the centre of mass sits between head and tail (the robot walks towards +y from y ~ 0)
-    assert abs(start[1] - float(env.reset(jax.random.PRNGKey(0)).obs[4])) < 0.7
-    assert float(s.obs[4]) > 0.05  # it walked
-    assert np.max(np.abs(np.asarray(rewards) - np.asarray(girdle))) > 1e-3  # not the girdle's progress
 
 
 def test_uprightness_is_one_at_rest_and_minus_one_upside_down(small_env):
@@ -135,50 +111,9 @@ def test_uprightness_is_one_at_rest_and_minus_one_upside_down(small_env):
     q0 = small_env.idx.root_qpos + 3
     kin = jax.jit(mjx.kinematics)
     for quat, want in (([0.0, 0.0, 1.0, 0.0], -1.0), ([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0], 0.0)):
-        qpos = s.pipeline_state.qpos.at[q0:q0 + 4].set(jnp.asarray(quat, jnp.float32))
+        qpos = s.pipeline_state.qpos.at[q0 : q0 + 4].set(jnp.asarray(quat, jnp.float32))
         d = kin(small_env.mjx_model, s.pipeline_state.replace(qpos=qpos))
         assert float(small_env.uprightness(d)) == pytest.approx(want, abs=1e-5)
-
-
-def test_critic_features_at_reset_after_walking_and_upside_down(small_env):
-    """SalamanderEnv.critic_features: upright, at standing height, oscillators at rest and the whole
-    episode left at reset; after k control steps of the Table 1 gait the time left is 1 - k dt / T
-    and the oscillators have grown; rolled 180 deg both girdles' up components are -1."""
-    env = small_env
-    names = sm.env.CRITIC_FEATURES
-    s = env.reset(jax.random.PRNGKey(0))
-    f = dict(zip(names, np.asarray(env.critic_features(s))))
-    assert len(names) == 7 and f["up_shoulder"] == pytest.approx(1.0) and f["up_hip"] == pytest.approx(1.0)
-    np.testing.assert_allclose(f["girdle_height"], np.asarray(s.pipeline_state.xpos[env.idx.girdle_bodies, 2]).mean(),
-                               rtol=1e-6)
-    assert 0.05 < f["girdle_height"] < 0.3
-    assert f["body_amplitude"] == 0.0 and f["limb_amplitude"] == 0.0 and f["time_left"] == 1.0
-    assert 0.0 <= f["limb_lag"] <= 1.0
-    step = jax.jit(env.step)
-    a = sm.cpg.to_action(sm.cpg.PAPER_GROUND)
-    k = 3
-    for _ in range(k):
-        s = step(s, a)
-    f = dict(zip(names, np.asarray(env.critic_features(s))))
-    assert f["time_left"] == pytest.approx(1.0 - k * env.ctrl_dt / env.cfg.task.episode_length_s, abs=1e-6)
-    assert f["body_amplitude"] > 0.01 and f["limb_amplitude"] > 0.01 and 0.0 <= f["limb_lag"] <= 1.0
-    q0 = env.idx.root_qpos + 3
-    qpos = s.pipeline_state.qpos.at[q0:q0 + 4].set(jnp.asarray([0.0, 0.0, 1.0, 0.0], jnp.float32))
-    flipped = s.replace(pipeline_state=jax.jit(mjx.kinematics)(env.mjx_model, s.pipeline_state.replace(qpos=qpos)))
-    f = dict(zip(names, np.asarray(env.critic_features(flipped))))
-    assert f["up_shoulder"] == pytest.approx(-1.0, abs=1e-4) and f["up_hip"] == pytest.approx(-1.0, abs=1e-4)
-
-
-def test_limb_motor_damping_adds_to_the_limb_joints_only():
-    """robot.limb_motor_damping is passive damping on the 4 limb hinges (on top of joint_damping);
-    the body joints and the free joint keep theirs."""
-    base = np.asarray(sm.make_env(sm.load_config("smoke")).mjx_model.dof_damping)
-    env = sm.make_env(sm.load_config("smoke", ["robot.limb_motor_damping=1.5"]))
-    diff = np.asarray(env.mjx_model.dof_damping) - base
-    limb = np.zeros(diff.shape, bool)
-    limb[env.idx.limb_dof] = True
-    np.testing.assert_allclose(diff[limb], 1.5, rtol=1e-6)
-    assert np.all(diff[~limb] == 0.0)
 
 
 def test_unknown_reward_kind_is_refused():
@@ -199,8 +134,12 @@ def test_nan_in_one_env_resets_it_and_leaves_others_bitwise_unchanged(small_env,
     assert np.all(np.isfinite(np.asarray(poisoned.obs))) and np.all(np.isfinite(np.asarray(poisoned.reward)))
     # The bad env is back at the start line with a fresh CPG.
     fresh = small_env.reset(jax.random.PRNGKey(0))
-    np.testing.assert_array_equal(np.asarray(poisoned.pipeline_state.qpos[2]), np.asarray(fresh.pipeline_state.qpos))
-    np.testing.assert_array_equal(np.asarray(poisoned.info["cpg"].phase[2]), np.asarray(fresh.info["cpg"].phase))
+    np.testing.assert_array_equal(
+        np.asarray(poisoned.pipeline_state.qpos[2]), np.asarray(fresh.pipeline_state.qpos)
+    )
+    np.testing.assert_array_equal(
+        np.asarray(poisoned.info["cpg"].phase[2]), np.asarray(fresh.info["cpg"].phase)
+    )
     others = np.array([0, 1, 3])
     for a, b in zip(jax.tree.leaves(clean), jax.tree.leaves(poisoned)):
         a, b = np.asarray(a), np.asarray(b)
@@ -272,28 +211,59 @@ def test_reset_phase_noise_draws_a_new_start_from_the_env_key():
     assert ((ph >= 0) & (ph < 2 * np.pi)).all()
 
 
-def test_start_y_translates_the_robot_and_its_motion(small_env, batched_step):
-    """reset(start_y=d): the robot at rest d further along +y; on uniform ground the motion from
-    there is the start-line motion shifted by d (physics is translation invariant); a start past
-    mud_start observes mud."""
-    keys = jax.random.split(jax.random.PRNGKey(5), N)
-    tp = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain).batched(N, mud_start=np.full(N, 50.0),
-                                                                                mud_end=np.full(N, 60.0))
-    d = jnp.array([0.0, 0.7, 1.5, 3.0], jnp.float32)
-    base = jax.vmap(small_env.reset)(keys, tp)
-    moved = jax.vmap(small_env.reset)(keys, tp, d)
-    np.testing.assert_allclose(np.asarray(moved.obs[:, 4] - base.obs[:, 4]), np.asarray(d), atol=1e-6)
-    np.testing.assert_array_equal(np.asarray(moved.obs[:, 3]), np.asarray(base.obs[:, 3]))
-    np.testing.assert_allclose(np.asarray(moved.pipeline_state.geom_xpos[:, 1:, 1] - base.pipeline_state.geom_xpos[:, 1:, 1]),
-                               np.broadcast_to(np.asarray(d)[:, None], (N, small_env.mj_model.ngeom - 1)), atol=1e-6)
+def test_observation_schema_reads_terrain_and_girdle(small_env, batched_reset):
+    """The env's named views of the observation: terrain flags, girdle position and velocity."""
+    s = _reset(small_env, batched_reset, mud_start=np.array([1.0, 1.0, -1.0, -1.0]))
+    np.testing.assert_array_equal(np.asarray(sm.env.in_mud(s.obs)), [False, False, True, True])
+    np.testing.assert_array_equal(np.asarray(sm.env.on_ground(s.obs)), [True, True, False, False])
+    xy = np.asarray(small_env._girdle_xy(small_env._init_data))
+    np.testing.assert_allclose(np.asarray(sm.env.girdle_xy(s.obs)), np.tile(xy, (N, 1)), atol=1e-7)
+    np.testing.assert_allclose(np.asarray(sm.env.girdle_y(s.obs)), xy[1], atol=1e-7)
+    np.testing.assert_array_equal(np.asarray(sm.env.girdle_velocity(s.obs)), np.zeros((N, 2)))
+    o = sm.env.make_observation(jnp.int32(1), jnp.array([0.5, 2.0]), jnp.array([0.1, -0.2]))
+    assert bool(sm.env.in_mud(o)) and not bool(sm.env.on_ground(o))
+    np.testing.assert_allclose(np.asarray(sm.env.girdle_velocity(o)), [0.1, -0.2])
+
+
+def test_outcome_is_set_once_by_the_env(small_env, batched_step, batched_reset):
+    """info["outcome"]: running while an episode goes on; reached when the girdle is past the
+    target line; time_limit (with truncation) at the time limit; each on the step that sets done.
+    (bad_state: the NaN tests below.)"""
     a = _actions()
-    for _ in range(10):
-        base, moved = batched_step(base, a), batched_step(moved, a)
-    np.testing.assert_allclose(np.asarray(moved.obs[:, 3:5] - base.obs[:, 3:5]),
-                               np.stack([np.zeros(N), np.asarray(d)], 1), atol=2e-4)
-    np.testing.assert_allclose(np.asarray(moved.reward), np.asarray(base.reward), atol=2e-2)
-    in_mud = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain).batched(N, mud_start=np.full(N, 1.0))
-    s = jax.vmap(small_env.reset)(keys, in_mud, d)
-    np.testing.assert_array_equal(np.asarray(s.obs[:, 1]), [0.0, 0.0, 1.0, 1.0])
-    # the learner's terrain-dependent anchor reads ground from this entry of the observation
-    np.testing.assert_array_equal(np.asarray(s.obs[:, GROUND_OBS]), [1.0, 1.0, 0.0, 0.0])
+    s1 = batched_step(_reset(small_env, batched_reset), a)
+    np.testing.assert_array_equal(np.asarray(s1.info["outcome"]), [sm.env.RUNNING] * N)
+    assert np.all(np.asarray(s1.done) == 0.0)
+    for name, over in (("reached", "task.target_distance=0.1"), ("time_limit", "task.episode_length_s=0.02")):
+        e = sm.make_env(sm.load_config("default", ["sim.ctrl_dt=0.02", "task.reset_phase_noise=0", over]))
+        out = jax.jit(jax.vmap(e.step))(jax.vmap(e.reset)(jax.random.split(jax.random.PRNGKey(0), N)), a)
+        np.testing.assert_array_equal(np.asarray(out.info["outcome"]), [sm.env.OUTCOMES.index(name)] * N)
+        assert np.all(np.asarray(out.done) == 1.0)
+        assert np.all((np.asarray(out.info["truncation"]) > 0) == (name == "time_limit"))
+
+
+def test_reset_done_restarts_finished_envs_only(small_env, batched_step, batched_reset):
+    """reset_done: an env whose episode ended (done) restarts at the start from its own key, on
+    its terrain; the others are returned bitwise unchanged."""
+    s = _reset(small_env, batched_reset, mud_friction=np.array([0.1, 0.2, 0.3, 0.4]))
+    for _ in range(3):
+        s = batched_step(s, _actions())
+    s = s.replace(done=jnp.array([0.0, 1.0, 0.0, 1.0]))
+    r = jax.jit(jax.vmap(small_env.reset_done))(s)
+    fresh = jax.vmap(small_env.reset)(s.info["rng"], s.info["terrain"])
+    for x, y, f in zip(jax.tree.leaves(r), jax.tree.leaves(s), jax.tree.leaves(fresh)):
+        x, y, f = np.asarray(x), np.asarray(y), np.asarray(f)
+        np.testing.assert_array_equal(x[[0, 2]], y[[0, 2]])
+        np.testing.assert_array_equal(x[[1, 3]], f[[1, 3]])
+    np.testing.assert_array_equal(
+        np.asarray(r.info["terrain"].mud_friction), np.float32([0.1, 0.2, 0.3, 0.4])
+    )
+
+
+def test_pretrain_dataset_is_ground_states_labelled_with_table1(small_env):
+    obs, act = small_env.pretrain_dataset(256, jax.random.PRNGKey(0))
+    assert obs.shape == (256, 7) and act.shape == (256, 26)
+    assert bool(jnp.all(sm.env.on_ground(obs)))
+    xy, v = np.asarray(sm.env.girdle_xy(obs)), np.asarray(sm.env.girdle_velocity(obs))
+    assert xy[:, 0].min() >= -1 and xy[:, 0].max() <= 1 and xy[:, 1].min() >= -0.5 and xy[:, 1].max() <= 6
+    assert np.abs(v).max() <= 0.3
+    np.testing.assert_allclose(np.asarray(sm.cpg.from_action(act[0])), sm.cpg.PAPER_GROUND, rtol=1e-5)

@@ -1,4 +1,4 @@
-"""Episode starts: training resets along the course; evaluation from the line, several policies in one batch."""
+"""Evaluation: several policies on paired starts in one batch; outcomes from the env; the rollout engine."""
 
 import jax
 import jax.numpy as jnp
@@ -6,24 +6,24 @@ import numpy as np
 import pytest
 
 import salamander_mjx as sm
-from salamander_mjx import cpg
+from salamander_mjx import cpg, policy, rollout
 from salamander_mjx.ddpg import networks
-from salamander_mjx.ddpg import train as T
 
 
-def test_evaluate_many_equals_each_policy_alone():
-    """evaluate_many([actor, fixed gait]) gives each policy the same starts and the same results
-    as evaluating it alone; the actor's weights may be passed as an argument or closed over."""
-    cfg = sm.load_config("default", ["sim.ctrl_dt=0.02", "task.episode_length_s=0.3"])  # random start phases
-    small_env = sm.make_env(cfg)
-    actor = networks.actor_init(jax.random.PRNGKey(3), hidden=(16, 8))
-    actor = jax.tree.map(lambda w: 30.0 * w, actor)  # outputs far from 0: the two policies differ
-    fixed = jnp.asarray(cpg.to_action(cpg.PAPER_GROUND))
+def _cfg():
+    return sm.load_config("default", ["sim.ctrl_dt=0.02", "task.episode_length_s=0.3"])  # random start phases
+
+
+def test_evaluating_policies_together_equals_each_alone():
+    """evaluate([actor, fixed gait]) gives each policy the same starts and the same results as
+    evaluating it alone."""
+    cfg = _cfg()
+    actor = networks.actor_init(jax.random.PRNGKey(3), 7, 26, hidden=(16, 8))
+    actor = policy.actor(jax.tree.map(lambda w: 30.0 * w, actor))  # outputs far from 0: the policies differ
+    fixed = policy.load("paper_ground")
     n = 3
-    both = T.evaluate_many(cfg, small_env, [(networks.actor_apply, actor),
-                                            lambda o: jnp.broadcast_to(fixed, (o.shape[0], 26))], n)
-    alone = [T.evaluate(cfg, small_env, lambda o: networks.actor_apply(actor, o), n),
-             T.evaluate(cfg, small_env, (lambda f, o: jnp.broadcast_to(f, (o.shape[0], 26)), fixed), n)]
+    both = sm.evaluate(cfg, [actor, fixed], n)
+    alone = [sm.evaluate(cfg, actor, n), sm.evaluate(cfg, fixed, n)]
     for b, a in zip(both, alone):
         np.testing.assert_allclose(b["progress"], a["progress"], rtol=0, atol=1e-5)
         np.testing.assert_array_equal(b["reached"], a["reached"])
@@ -31,45 +31,77 @@ def test_evaluate_many_equals_each_policy_alone():
         np.testing.assert_allclose(b["trace"]["xy"], a["trace"]["xy"], rtol=0, atol=1e-5)
     for b in both:  # every episode has exactly one outcome
         assert sum(b["outcome"].values()) == pytest.approx(1.0)
-        assert set(b["outcome"]) == {"reached", "left_side", "behind", "bad_state", "time_limit"}
+        assert set(b["outcome"]) == set(sm.evaluation.OUTCOME_KEYS)
+        assert b["outcome"]["time_limit"] == 1.0  # 0.3 s from the line: nothing else can happen
         assert b["flipped_rate"] == 0.0 and b["flipped"].shape == (n,)  # 0.3 s from rest: upright
-    # The two policies really differ (else the slicing could be wrong unnoticed).
     assert np.abs(both[0]["mean_params_ground"] - both[1]["mean_params_ground"]).max() > 1e-2
     np.testing.assert_allclose(both[1]["mean_params_ground"], cpg.PAPER_GROUND, rtol=1e-5, atol=1e-6)
 
 
-def test_training_starts_spread_along_the_course_when_asked():
-    """train.reset_y_max > 0: the trainer's envs start at y ~ U(0, max) (seen at init); 0 keeps
-    every env on the start line."""
-    cfg = sm.load_config("smoke", ["train.num_envs=16", "ddpg.replay_capacity=64", "train.reset_y_max=3"])
-    y = np.asarray(T.make_train(cfg).init(jax.random.PRNGKey(0)).env_state.obs[:, 4])
-    line = np.asarray(T.make_train(sm.load_config("smoke", ["train.num_envs=16", "ddpg.replay_capacity=64"])
-                                   ).init(jax.random.PRNGKey(0)).env_state.obs[:, 4])
-    assert np.ptp(line) == 0.0
-    d = y - line[0]
-    assert d.min() >= 0.0 and d.max() < 3.0 and np.ptp(d) > 1.0
+def test_evaluation_is_reproducible():
+    """The same policy and seed give identical figures; another seed gives other starts."""
+    cfg = _cfg()
+    a, b = sm.evaluate(cfg, policy.load("paper_ground"), 4), sm.evaluate(cfg, policy.load("paper_ground"), 4)
+    np.testing.assert_array_equal(a["progress"], b["progress"])
+    c = sm.evaluate(
+        sm.load_config("default", ["sim.ctrl_dt=0.02", "task.episode_length_s=0.3", "seed=1"]),
+        policy.load("paper_ground"),
+        4,
+    )
+    assert not np.array_equal(a["progress"], c["progress"])
 
 
-def test_privileged_critic_sees_the_features_and_the_actor_only_the_state():
-    """ddpg.critic_state=privileged: the replay holds [7-d obs, CRITIC_FEATURES] per transition,
-    the critic's input is 14 + 26, the actor's stays 7 and reads the first 7 of a replayed state."""
-    from salamander_mjx.env import CRITIC_FEATURES
+def test_reached_outcome_and_time_to_target():
+    """A target line just ahead: every episode reaches it on its first step."""
+    cfg = sm.load_config(
+        "default", ["sim.ctrl_dt=0.02", "task.episode_length_s=0.3", "task.target_distance=0.1"]
+    )
+    ev = sm.evaluate(cfg, policy.load("paper_ground"), 2)
+    assert ev["success_rate"] == 1.0 and ev["outcome"]["reached"] == 1.0
+    np.testing.assert_allclose(ev["time_to_target"], [0.02, 0.02], rtol=1e-6)
+    assert sm.evaluation.binomial_se(0.5, 64) == pytest.approx(0.0625)
 
-    over = ["train.num_envs=16", "ddpg.replay_capacity=64", "ddpg.warmup_steps=1", "ddpg.batch_size=8"]
-    cfg = sm.load_config("smoke", over + ["ddpg.critic_state=privileged"])
-    fns = T.make_train(cfg)
-    ts = fns.init(jax.random.PRNGKey(0))
-    k = 7 + len(CRITIC_FEATURES)
-    assert ts.ddpg.critic[0]["w"].shape[0] == k + 26 and ts.ddpg.actor[0]["w"].shape[0] == 7
-    ts, stats = jax.jit(fns.chunk)(ts)
-    n = int(ts.replay.size)
-    obs = np.asarray(ts.replay.data.obs[:n])
-    assert obs.shape[1] == k and np.isfinite(obs).all() and np.isfinite(np.asarray(stats["critic_loss"])).all()
-    left = obs[:, 7 + CRITIC_FEATURES.index("time_left")]
-    assert 0.0 <= left.min() and left.max() == 1.0  # the first transitions start at reset
-    up = obs[:, 7 + CRITIC_FEATURES.index("up_shoulder")]
-    assert np.abs(up).max() <= 1.0 + 1e-5
-    a = networks.actor_apply(ts.ddpg.actor, jnp.asarray(obs))
-    np.testing.assert_array_equal(np.asarray(a), np.asarray(networks.actor_apply(ts.ddpg.actor, jnp.asarray(obs[:, :7]))))
-    plain = T.make_train(sm.load_config("smoke", over)).init(jax.random.PRNGKey(0))
-    assert plain.replay.data.obs.shape[1] == 7 and plain.ddpg.critic[0]["w"].shape[0] == 7 + 26
+
+def test_rollout_engine_records_reduces_and_unpads():
+    """rollout.run: records [T, N, ...], a reducer's sum equals the records' sum, and an odd
+    batch (padded to the devices inside) comes back with exactly its envs."""
+    cfg = _cfg()
+    env = rollout.env_for(cfg)
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    res = rollout.run(
+        env, policy.load("paper_ground"), 5, keys=keys, record=_reward, reduce=(_zero, _add), initial=_y
+    )
+    assert res.records.shape == (5, 3) and res.summary.shape == (3,) and res.initial.shape == (3,)
+    np.testing.assert_allclose(res.summary, res.records.sum(axis=0), rtol=1e-6)
+
+
+def _reward(step):
+    return step.next.reward
+
+
+def _zero(s0):
+    return jnp.zeros_like(s0.reward)
+
+
+def _add(acc, step):
+    return acc + step.next.reward
+
+
+def _y(s0):
+    return sm.env.girdle_y(s0.obs)
+
+
+def test_policy_descriptions_are_validated_before_compiling(tmp_path):
+    with pytest.raises(ValueError, match="drive=9.0: allowed"):
+        policy.fixed(np.where(np.arange(26) == cpg.PARAM_NAMES.index("drive"), 9.0, cpg.PAPER_GROUND))
+    with pytest.raises(ValueError, match="neither a run directory nor a checkpoint"):
+        policy.load(str(tmp_path / "nope"))
+    with pytest.raises(ValueError, match="holds no checkpoint"):
+        policy.load(str(tmp_path))
+    sw = policy.load("paper_switch")
+    assert sw.kind == "by_terrain" and sw.params.shape == (2, 26)
+    obs = jnp.stack([sm.env.make_observation(jnp.int32(k), jnp.zeros(2), jnp.zeros(2)) for k in (0, 1)])
+    a = policy.act(sw, obs)
+    np.testing.assert_allclose(
+        np.asarray(cpg.from_action(a)), np.stack([cpg.PAPER_GROUND, cpg.PAPER_MUD]), rtol=1e-5, atol=1e-5
+    )

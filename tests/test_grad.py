@@ -26,7 +26,8 @@ def test_grad_of_progress_wrt_cpg_params_and_mud_friction():
         return s.info["prev_xy"][1] - env.reset(jax.random.PRNGKey(0), tp).info["prev_xy"][1]
 
     g_params, g_mu = jax.jit(jax.grad(progress, argnums=(0, 1)))(
-        jnp.asarray(sm.cpg.PAPER_GROUND), jnp.float32(0.3))
+        jnp.asarray(sm.cpg.PAPER_GROUND), jnp.float32(0.3)
+    )
     g_params, g_mu = np.asarray(g_params), float(g_mu)
     assert np.all(np.isfinite(g_params)) and np.isfinite(g_mu)
     assert np.count_nonzero(g_params) >= 10, g_params

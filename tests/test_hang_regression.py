@@ -18,7 +18,7 @@ SCRIPT = textwrap.dedent("""
     def run(s):
         return jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, a), None), s, None, length=200)[0]
     out = jax.jit(run)(s)
-    y = np.asarray(out.obs[:, 4])
+    y = np.asarray(sm.env.girdle_y(out.obs))
     assert np.all(np.isfinite(y)), "non-finite observation"
     print("OK", jax.__version__, float(y.mean()))
 """)

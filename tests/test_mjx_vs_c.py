@@ -26,8 +26,10 @@ _QVEL_TOL = 2e-2  # [m/s, rad/s]
 def setup():
     # Torque limits raised so that servos rarely saturate (see _saturated); in default mud the limb
     # servos sit at their limit most of the time, which is the stall this project models.
-    cfg = sm.load_config("default", ["sim.iterations=50", "sim.ls_iterations=50",
-                                     "robot.limb_torque=100", "robot.body_torque=100"])
+    cfg = sm.load_config(
+        "default",
+        ["sim.iterations=50", "sim.ls_iterations=50", "robot.limb_torque=100", "robot.body_torque=100"],
+    )
     env = sm.make_env(cfg)
     step = jax.jit(mjx.step)
     return cfg, env, step
@@ -45,8 +47,12 @@ def _terrain_model(env, tp, m, d):
 
 def _mud_forces(env, tp, d):
     view = types.SimpleNamespace(
-        geom_xpos=jnp.asarray(d.geom_xpos), geom_xmat=jnp.asarray(d.geom_xmat.reshape(-1, 3, 3)),
-        cvel=jnp.asarray(d.cvel), subtree_com=jnp.asarray(d.subtree_com), xipos=jnp.asarray(d.xipos))
+        geom_xpos=jnp.asarray(d.geom_xpos),
+        geom_xmat=jnp.asarray(d.geom_xmat.reshape(-1, 3, 3)),
+        cvel=jnp.asarray(d.cvel),
+        subtree_com=jnp.asarray(d.subtree_com),
+        xipos=jnp.asarray(d.xipos),
+    )
     return np.asarray(env.mud_forces(tp, view), np.float64)
 
 
@@ -62,7 +68,9 @@ def _saturated(m, d) -> bool:
 def test_one_step_matches_c(setup, surface):
     cfg, env, step = setup
     start = 100.0 if surface == "ground" else -100.0
-    tp = jax.tree.map(lambda x: x[0], terrain.TerrainParams.from_config(cfg.terrain).batched(1, mud_start=start))
+    tp = jax.tree.map(
+        lambda x: x[0], terrain.TerrainParams.from_config(cfg.terrain).batched(1, mud_start=start)
+    )
     m = robot.build_model(cfg)  # a private copy: this test edits its terrain fields
     d = mujoco.MjData(m)
     t, sp = sm.cpg.simulate(sm.cpg.PAPER_GROUND, 2.5, cfg.sim.sim_dt, cfg.cpg)
@@ -70,15 +78,20 @@ def test_one_step_matches_c(setup, surface):
     worst_q, worst_v, n_checked = 0.0, 0.0, 0
     for k in range(len(t) - 1):
         q = d.qpos[env.idx.limb_qpos]
-        d.ctrl[:] = np.concatenate([sp[k + 1, :6], q + (np.mod(sp[k + 1, 6:] - q + np.pi, 2 * np.pi) - np.pi)])
+        d.ctrl[:] = np.concatenate(
+            [sp[k + 1, :6], q + (np.mod(sp[k + 1, 6:] - q + np.pi, 2 * np.pi) - np.pi)]
+        )
         _terrain_model(env, tp, m, d)
         d.xfrc_applied[:] = _mud_forces(env, tp, d)
         if k % 25 == 0 and k > 0 and not _saturated(m, d):
             mx = mjx.put_model(m)
             dx = mjx.make_data(mx).replace(
-                qpos=jnp.asarray(d.qpos, jnp.float32), qvel=jnp.asarray(d.qvel, jnp.float32),
-                ctrl=jnp.asarray(d.ctrl, jnp.float32), xfrc_applied=jnp.asarray(d.xfrc_applied, jnp.float32),
-                qacc_warmstart=jnp.asarray(d.qacc_warmstart, jnp.float32))
+                qpos=jnp.asarray(d.qpos, jnp.float32),
+                qvel=jnp.asarray(d.qvel, jnp.float32),
+                ctrl=jnp.asarray(d.ctrl, jnp.float32),
+                xfrc_applied=jnp.asarray(d.xfrc_applied, jnp.float32),
+                qacc_warmstart=jnp.asarray(d.qacc_warmstart, jnp.float32),
+            )
             out = step(mx, dx)
             mujoco.mj_step(m, d)
             worst_q = max(worst_q, float(np.max(np.abs(np.asarray(out.qpos) - d.qpos))))

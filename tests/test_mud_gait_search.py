@@ -16,8 +16,14 @@ TINY = ["sim.ctrl_dt=0.02", "task.episode_length_s=0.2"]
 
 def _search(*args):
     """Run the CLI with `args` on one CPU device; the completed process."""
-    return subprocess.run([sys.executable, "-m", "experiments.mud_gait_search", *args], capture_output=True, text=True,
-                          timeout=600, cwd=ROOT, env={**os.environ, "SALAMANDER_CPU_DEVICES": "1"})
+    return subprocess.run(
+        [sys.executable, "-m", "experiments.mud_gait_search", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+        env={**os.environ, "SALAMANDER_CPU_DEVICES": "1"},
+    )
 
 
 def test_tiny_search_writes_results(tmp_path):
@@ -25,15 +31,32 @@ def test_tiny_search_writes_results(tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads((tmp_path / "mud_gait_search.json").read_text())
     assert len(res["top"]) == 2 and res["stage1_candidates"] == 4
-    for r in [res["paper_ground_success"], res["paper_switch_success"], *(t["success_rate"] for t in res["top"])]:
+    for r in [
+        res["paper_ground_success"],
+        res["paper_switch_success"],
+        *(t["success_rate"] for t in res["top"]),
+    ]:
         assert 0.0 <= r <= 1.0
     assert len(res["top"][0]["mud_params"]) == 26
     assert (tmp_path / "mud_gait_search.png").stat().st_size > 1000
 
 
 def test_centre_drive_moves_the_search_and_is_checked(tmp_path):
-    p = _search("--centre-drive", "3.6", "--spread", "0.01", "--candidates", "2", "--top", "1", "--repeats", "1",
-                "--out", str(tmp_path), *TINY)
+    p = _search(
+        "--centre-drive",
+        "3.6",
+        "--spread",
+        "0.01",
+        "--candidates",
+        "2",
+        "--top",
+        "1",
+        "--repeats",
+        "1",
+        "--out",
+        str(tmp_path),
+        *TINY,
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads((tmp_path / "mud_gait_search.json").read_text())
     assert res["centre_drive"] == 3.6 and 0.0 <= res["centre_success"] <= 1.0

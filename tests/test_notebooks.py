@@ -6,8 +6,6 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from salamander_mjx import analysis
-
 NB_DIR = pathlib.Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(p.name for p in NB_DIR.glob("*.ipynb"))
 
@@ -21,22 +19,48 @@ def test_committed_without_outputs(name):
     nb = nbformat.read(NB_DIR / name, as_version=4)
     for cell in nb.cells:
         if cell.cell_type == "code":
-            assert not cell.outputs and cell.execution_count is None, f"{name}: clear outputs before committing"
+            assert not cell.outputs and cell.execution_count is None, (
+                f"{name}: clear outputs before committing"
+            )
     assert any("parameters" in c.metadata.get("tags", []) for c in nb.cells), f"{name}: no parameter cell"
 
 
-@pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory):
-    """A finished smoke training run, trained once for the notebooks that need a policy."""
-    return analysis.train_run(tmp_path_factory.mktemp("nb") / "run", config="smoke")
+def _execute(path: pathlib.Path) -> int:
+    """Run a notebook top to bottom with its own folder as working directory (Jupyter's Run All);
+    returns the number of figures it drew."""
+    nb = nbformat.read(path, as_version=4)
+    NotebookClient(
+        nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}
+    ).execute()
+    return sum(
+        1
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.get("outputs", [])
+        if "image/png" in o.get("data", {})
+    )
 
 
-@pytest.mark.parametrize("name", NOTEBOOKS)
-def test_notebook_executes(name, smoke_run, monkeypatch):
-    monkeypatch.setenv("SALAMANDER_NOTEBOOK_RUN", str(smoke_run))
+def test_cpg_notebook_executes(monkeypatch):
     monkeypatch.setenv("SALAMANDER_CPU_DEVICES", "1")
-    nb = nbformat.read(NB_DIR / name, as_version=4)
-    NotebookClient(nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(NB_DIR)}}).execute()
-    images = sum(1 for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
-                 if "image/png" in o.get("data", {}))
-    assert images >= 3, f"{name}: only {images} figures"
+    assert _execute(NB_DIR / "01_cpg.ipynb") >= 3
+
+
+def test_policy_notebooks_run_as_a_new_user_runs_them(tmp_path, monkeypatch):
+    """02 and 03 opened from notebooks/ with Run All and no SALAMANDER_NOTEBOOK_RUN: the first
+    trains the smoke policy into the repository's runs/notebook_smoke (here a copy of the layout:
+    <tmp>/notebooks/*.ipynb, <tmp>/runs/), the second finds and uses it."""
+    import shutil
+
+    monkeypatch.delenv("SALAMANDER_NOTEBOOK_RUN", raising=False)
+    monkeypatch.setenv("SALAMANDER_CPU_DEVICES", "1")
+    nb_dir = tmp_path / "notebooks"
+    nb_dir.mkdir()
+    for name in ("02_mud_friction_sweep.ipynb", "03_training.ipynb"):
+        shutil.copy(NB_DIR / name, nb_dir / name)
+    assert _execute(nb_dir / "02_mud_friction_sweep.ipynb") >= 3
+    run = tmp_path / "runs" / "notebook_smoke"
+    assert (run / "eval.json").is_file() and (run / "checkpoints" / "LATEST").is_file()
+    stamp = (run / "eval.json").stat().st_mtime
+    assert _execute(nb_dir / "03_training.ipynb") >= 3
+    assert (run / "eval.json").stat().st_mtime == stamp  # reused, not trained again

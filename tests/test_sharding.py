@@ -21,7 +21,10 @@ SCRIPT = textwrap.dedent("""
                                                                       mud_start=np.full(n, -5.0))
     s0 = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n), tp)
     a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (n, 26))
-    run = jax.jit(lambda s, a: jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, a), None), s, None, length=10)[0])
+    def rollout(s, a):
+        return jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, a), None), s, None, length=10)[0]
+
+    run = jax.jit(rollout)
     one = run(s0, a)
     s_sh, a_sh = parallel.shard_envs((s0, a))
     assert len(s_sh.obs.sharding.device_set) == 2

@@ -33,8 +33,13 @@ def test_one_row_per_point_and_columns(grid_df):
 
 
 def test_matches_open_loop(small_cfg, grid_df):
-    r = sm.open_loop(small_cfg, cpg.PAPER_GROUND, DUR, mud_friction=grid_df["mud_friction"].to_numpy(),
-                     mud_start=grid_df["mud_start"].to_numpy())
+    r = sm.open_loop(
+        small_cfg,
+        cpg.PAPER_GROUND,
+        DUR,
+        mud_friction=grid_df["mud_friction"].to_numpy(),
+        mud_start=grid_df["mud_start"].to_numpy(),
+    )
     np.testing.assert_allclose(grid_df["progress"], r["progress"], rtol=0, atol=1e-5)
     dt = small_cfg.sim.ctrl_dt
     vy = np.diff(r["xy"][:, :, 1], axis=1) / dt
@@ -44,7 +49,9 @@ def test_matches_open_loop(small_cfg, grid_df):
 
 
 def test_chunking_does_not_change_results(small_cfg, grid_df):
-    df = sm.sweep(small_cfg, "paper_ground", DUR, chunk_size=2, mud_friction=[0.2, 0.9], mud_start=[-1.0, 5.0])
+    df = sm.sweep(
+        small_cfg, "paper_ground", DUR, chunk_size=2, mud_friction=[0.2, 0.9], mud_start=[-1.0, 5.0]
+    )
     np.testing.assert_array_equal(df["progress"], grid_df["progress"])
 
 
@@ -61,14 +68,17 @@ def test_policy_with_constant_output_equals_fixed_gait(small_cfg, grid_df):
     assert df.attrs["controller"] == "policy"
 
 
-@pytest.mark.parametrize("grid, words", [
-    ({"mud_friktion": [0.1]}, ["mud_friktion", "allowed", "mud_friction"]),
-    ({"mud_friction": [0.1, -0.2]}, ["terrain.mud_friction", "-0.2", "allowed"]),
-    ({"mud_friction": [[0.1, 0.2]]}, ["mud_friction", "1-D"]),
-    ({"mud_friction": []}, ["mud_friction", "non-empty"]),
-    ({"mud_friction": [0.1, float("nan")]}, ["mud_friction", "nan"]),
-    ({"mud_start": [1.0, 7.0]}, ["mud_end", "mud_start"]),
-])
+@pytest.mark.parametrize(
+    "grid, words",
+    [
+        ({"mud_friktion": [0.1]}, ["mud_friktion", "allowed", "mud_friction"]),
+        ({"mud_friction": [0.1, -0.2]}, ["terrain.mud_friction", "-0.2", "allowed"]),
+        ({"mud_friction": [[0.1, 0.2]]}, ["mud_friction", "1-D"]),
+        ({"mud_friction": []}, ["mud_friction", "non-empty"]),
+        ({"mud_friction": [0.1, float("nan")]}, ["mud_friction", "nan"]),
+        ({"mud_start": [1.0, 7.0]}, ["mud_end", "mud_start"]),
+    ],
+)
 def test_bad_grid_fails_before_compiling(small_cfg, grid, words):
     t = time.time()
     with pytest.raises(ValueError) as e:
@@ -78,11 +88,14 @@ def test_bad_grid_fails_before_compiling(small_cfg, grid, words):
         assert w in str(e.value), (w, str(e.value))
 
 
-@pytest.mark.parametrize("controller, words", [
-    (np.zeros(25), ["26", "(25,)"]),
-    (np.where(np.arange(26) == 7, 9.0, cpg.PAPER_GROUND), ["drive=9.0", "allowed"]),
-    ("/no/such/run", ["/no/such/run", "run directory"]),
-])
+@pytest.mark.parametrize(
+    "controller, words",
+    [
+        (np.zeros(25), ["26", "(25,)"]),
+        (np.where(np.arange(26) == 7, 9.0, cpg.PAPER_GROUND), ["drive=9.0", "allowed"]),
+        ("/no/such/run", ["/no/such/run", "run directory"]),
+    ],
+)
 def test_bad_controller(small_cfg, controller, words):
     with pytest.raises(ValueError) as e:
         sm.sweep(small_cfg, controller, DUR, mud_friction=[0.3])
@@ -94,24 +107,48 @@ def test_cli_writes_csv_and_plots(tmp_path):
     from tests.test_train_cli import ROOT
 
     out = tmp_path / "sw"
-    p = subprocess.run([sys.executable, "-m", "experiments.sweep", "--out", str(out), "--duration", "0.2",
-                        "sim.ctrl_dt=0.02", "grid.mud_friction=0.1:0.9:2", "grid.mud_limb_damping=1,5"],
-                       capture_output=True, text=True, timeout=600, cwd=ROOT,
-                       env={**__import__("os").environ, "SALAMANDER_CPU_DEVICES": "1"})
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "experiments.sweep",
+            "--out",
+            str(out),
+            "--duration",
+            "0.2",
+            "sim.ctrl_dt=0.02",
+            "grid.mud_friction=0.1:0.9:2",
+            "grid.mud_limb_damping=1,5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+        env={**__import__("os").environ, "SALAMANDER_CPU_DEVICES": "1"},
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     import pandas as pd
 
     df = pd.read_csv(out / "sweep.csv")
     assert len(df) == 4 and {"mud_friction", "mud_limb_damping", "progress"} <= set(df.columns)
-    for f in ("speed_vs_mud_friction.png", "speed_vs_mud_limb_damping.png", "heatmap_mud_friction_mud_limb_damping.png"):
+    for f in (
+        "speed_vs_mud_friction.png",
+        "speed_vs_mud_limb_damping.png",
+        "heatmap_mud_friction_mud_limb_damping.png",
+    ):
         assert (out / f).stat().st_size > 1000, f
 
 
 def test_cli_bad_grid_exits_2(tmp_path):
     from tests.test_train_cli import ROOT
 
-    p = subprocess.run([sys.executable, "-m", "experiments.sweep", "--out", str(tmp_path), "grid.mud_fiction=0.1:1:3"],
-                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    p = subprocess.run(
+        [sys.executable, "-m", "experiments.sweep", "--out", str(tmp_path), "grid.mud_fiction=0.1:1:3"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert p.returncode == 2
     lines = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and "mud_fiction" in lines[0], p.stderr

@@ -15,8 +15,14 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 def _train(*args, env=None, timeout=600):
     e = dict(os.environ, **(env or {}))
     e.setdefault("SALAMANDER_CPU_DEVICES", "1")
-    return subprocess.run([sys.executable, "-m", "experiments.train", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT, env=e)
+    return subprocess.run(
+        [sys.executable, "-m", "experiments.train", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+        env=e,
+    )
 
 
 def _arrays(npz):
@@ -113,8 +119,7 @@ def test_checkpoint_of_another_config_is_refused_naming_the_field(golden, tmp_pa
     assert f"ddpg.tau: {tau!r} in the checkpoint, 0.25 in config.yaml" in p.stderr, p.stderr[-500:]
 
 
-@pytest.mark.parametrize("override, expect", [("ddpg.tau=-1", "ddpg.tau=-1.0"),
-                                              ("ddpg.tua=0.1", "ddpg.tua")])
+@pytest.mark.parametrize("override, expect", [("ddpg.tau=-1", "ddpg.tau=-1.0"), ("ddpg.tua=0.1", "ddpg.tua")])
 def test_bad_override_exits_with_one_line(override, expect, tmp_path):
     p = _train("--config", "smoke", "--out", str(tmp_path / "r"), override, timeout=120)
     assert p.returncode == 2
@@ -129,9 +134,23 @@ def test_sigterm_saves_and_exits_cleanly(tmp_path):
 
     run = tmp_path / "run"
     e = dict(os.environ, SALAMANDER_CPU_DEVICES="1")
-    proc = subprocess.Popen([sys.executable, "-m", "experiments.train", "--config", "smoke", "--out", str(run),
-                             "train.total_env_steps=100000"], cwd=ROOT, env=e,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "experiments.train",
+            "--config",
+            "smoke",
+            "--out",
+            str(run),
+            "train.total_env_steps=100000",
+        ],
+        cwd=ROOT,
+        env=e,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.time() + 300
         while time.time() < deadline:  # wait for the first finished chunk
@@ -158,7 +177,7 @@ def test_chunk_compiles_once_across_calls():
     from salamander_mjx.ddpg import train as T
 
     cfg = sm.load_config("smoke")
-    fns = T.make_train(cfg)
+    fns = T.make_train(cfg, sm.make_env(cfg))
     ts = jax.jit(fns.init)(jax.random.PRNGKey(0), None)
     f = jax.jit(fns.chunk, donate_argnums=0)
     for _ in range(3):
@@ -170,9 +189,23 @@ def test_run_directory_is_a_sweep_controller(golden):
     """The trained actor loads from a run directory (sha256 checked) and drives a sweep."""
     import salamander_mjx as sm
 
-    ctrl = sm.as_controller(golden)
-    assert ctrl.kind == "policy" and len(ctrl.params) == 3
+    ctrl = sm.policy.load(golden)
+    assert ctrl.kind == "actor" and len(ctrl.params) == 3
     assert ctrl.params[0]["w"].shape == (7, 500) and ctrl.params[-1]["w"].shape == (300, 26)
     cfg = sm.load_config("smoke")
     df = sm.sweep(cfg, golden, 0.1, mud_friction=[0.3], mud_start=[-1.0])
     assert np.isfinite(df["progress"]).all() and np.isfinite(df["mud_drive"]).all()
+
+
+def test_library_modules_do_not_shell_out_or_import_the_commands():
+    """The package is a library: no subprocess, no import of experiments/ (the commands call it)."""
+    pkg = ROOT / "salamander_mjx"
+    for f in pkg.rglob("*.py"):
+        text = f.read_text()
+        assert "subprocess" not in text, f
+        assert "import experiments" not in text and "from experiments" not in text, f
+
+
+def test_train_command_is_argument_parsing_plus_the_library_call():
+    lines = (ROOT / "experiments" / "train.py").read_text().splitlines()
+    assert len(lines) < 80

@@ -29,75 +29,49 @@ class Hyperparams(NamedTuple):
     gamma: float = 0.99
     tau: float = 1e-3
     anchor_weight: float = 0.0
-    anchor_ground_factor: float = 1.0  # anchor weight x this on states whose obs[GROUND_OBS] is 1
-    smooth_weight: float = 0.0  # CAPS temporal smoothness of the actor (losses.actor_loss); 0: off
 
 
-GROUND_OBS = 0  # the env's observation starts with its terrain one-hot, ground first (env.py `_obs`)
-
-
-def anchor_weights(obs: jnp.ndarray, hp: Hyperparams):
-    """The anchor weight of each state [batch]: `hp.anchor_weight` in mud (any state that is not
-    ground), x `hp.anchor_ground_factor` on firm ground, where the supervised pre-training was
-    labelled (Sect. 3.1: ground states, PAPER_GROUND). A factor of exactly 1 (a Python number)
-    returns the scalar weight, the same arithmetic as a state-independent anchor."""
-    f = hp.anchor_ground_factor
-    if isinstance(f, (int, float)) and f == 1.0:
-        return hp.anchor_weight
-    return hp.anchor_weight * (1.0 + (f - 1.0) * obs[..., GROUND_OBS])
-
-
-def init(key: jax.Array, obs_size: int, action_size: int, hidden=networks.HIDDEN, actor=None,
-         n_critics: int = 1, critic_obs_size: int | None = None) -> DDPGState:
+def init(
+    key: jax.Array, obs_size: int, action_size: int, hidden=networks.HIDDEN, actor=None, n_critics: int = 1
+) -> DDPGState:
     """Fresh networks (or the given actor, e.g. from supervised pre-training); targets are copies.
-    n_critics 2: a critic pair for clipped double-Q targets (TD3); 1 is DDPG. critic_obs_size:
-    the critic's state size when it sees more than the actor (asymmetric; default obs_size)."""
+    n_critics 2: a critic pair for clipped double-Q targets (TD3); 1 is DDPG."""
     ka, kc = jax.random.split(key)
     actor = networks.actor_init(ka, obs_size, action_size, hidden) if actor is None else actor
-    critic = networks.critic_init(kc, critic_obs_size or obs_size, action_size, hidden, n_critics)
+    critic = networks.critic_init(kc, obs_size, action_size, hidden, n_critics)
     copy = lambda t: jax.tree.map(jnp.array, t)  # noqa: E731
-    return DDPGState(actor, critic, copy(actor), copy(critic), optim.adam_init(actor), optim.adam_init(critic),
-                     copy(actor))
+    return DDPGState(
+        actor, critic, copy(actor), copy(critic), optim.adam_init(actor), optim.adam_init(critic), copy(actor)
+    )
 
 
-def actor_trains(update_index, warmup_updates: int, policy_delay: int = 1):
+def actor_trains(update_index, warmup_updates: int):
     """Whether gradient update number `update_index` (0-based, counted over the run; may be traced)
-    trains the actor: not during the first `warmup_updates` (critic warm-up), then on every
-    `policy_delay`-th update (TD3's delayed policy updates; 1 = every update, DDPG)."""
-    after = update_index >= warmup_updates
-    if policy_delay == 1:
-        return after
-    return after & ((update_index - warmup_updates) % policy_delay == 0)
+    trains the actor: not during the first `warmup_updates` (critic warm-up)."""
+    return update_index >= warmup_updates
 
 
-def critic_target_moves(update_index, warmup_updates: int, policy_delay: int = 1):
-    """Whether update `update_index` soft-updates the target critic: always during the critic
-    warm-up and with policy_delay 1 (DDPG); after the warm-up with a delay, only on the updates
-    that train the actor (TD3 moves both targets together, every policy_delay-th update)."""
-    if policy_delay == 1:
-        return True
-    return (update_index < warmup_updates) | actor_trains(update_index, warmup_updates, policy_delay)
-
-
-def update(state: DDPGState, batch: Transition, hp: Hyperparams, train_actor=True, update_critic_target=True):
+def update(state: DDPGState, batch: Transition, hp: Hyperparams, heads, train_actor=True):
     """Returns (new state, metrics {critic_loss, actor_loss, q_mean, q_max, actor_trained}).
 
+    heads: the actor's static tanh-head mask (the env's `ActionSpec.tanh_heads`).
     train_actor: bool (may be traced). When false only the critic and its target learn; the actor,
     its Adam state and its target are returned unchanged and their gradient is not computed (a
     critic warm-up, so that an untrained critic's gradient does not pull the pre-trained actor away
-    from its gait; or TD3's delayed policy updates). q_mean / q_max: the first critic on the batch
-    before this update (the values its loss was taken on); actor_loss is 0 where the actor did not
-    train (`actor_trained` says which). update_critic_target (may be traced): false keeps the
-    target critic (TD3 moves both targets only on its delayed policy updates)."""
-    y = jax.lax.stop_gradient(losses.td_target(batch, state.target_actor, state.target_critic, hp.gamma))
-    (c_loss, q), c_grad = jax.value_and_grad(losses.critic_loss_and_values, has_aux=True)(state.critic, batch, y)
+    from its gait). q_mean / q_max: the first critic on the batch before this update (the values
+    its loss was taken on); actor_loss is 0 where the actor did not train (`actor_trained`)."""
+    y = jax.lax.stop_gradient(
+        losses.td_target(batch, state.target_actor, state.target_critic, hp.gamma, heads)
+    )
+    (c_loss, q), c_grad = jax.value_and_grad(losses.critic_loss_and_values, has_aux=True)(
+        state.critic, batch, y
+    )
     critic, critic_opt = optim.adam_update(c_grad, state.critic_opt, state.critic, hp.critic_lr)
 
     def actor_step(_):
-        smooth = not (isinstance(hp.smooth_weight, (int, float)) and hp.smooth_weight == 0.0)
-        a_loss, a_grad = jax.value_and_grad(losses.actor_loss)(state.actor, critic, batch.obs, state.anchor,
-                                                               anchor_weights(batch.obs, hp),
-                                                               batch.next_obs if smooth else None, hp.smooth_weight)
+        a_loss, a_grad = jax.value_and_grad(losses.actor_loss)(
+            state.actor, critic, batch.obs, heads, state.anchor, hp.anchor_weight
+        )
         actor, actor_opt = optim.adam_update(a_grad, state.actor_opt, state.actor, hp.actor_lr)
         return actor, actor_opt, optim.soft_update(state.target_actor, actor, hp.tau), a_loss
 
@@ -109,10 +83,12 @@ def update(state: DDPGState, batch: Transition, hp: Hyperparams, train_actor=Tru
     else:  # traced: only the taken branch runs
         actor, actor_opt, target_actor, a_loss = jax.lax.cond(train_actor, actor_step, actor_kept, None)
     target_critic = optim.soft_update(state.target_critic, critic, hp.tau)
-    if not (isinstance(update_critic_target, bool) and update_critic_target):
-        target_critic = jax.tree.map(lambda n, o: jnp.where(update_critic_target, n, o), target_critic,
-                                     state.target_critic)
     q0 = q[0]
-    metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": jnp.mean(q0), "q_max": jnp.max(q0),
-               "actor_trained": jnp.asarray(train_actor, jnp.float32)}
+    metrics = {
+        "critic_loss": c_loss,
+        "actor_loss": a_loss,
+        "q_mean": jnp.mean(q0),
+        "q_max": jnp.max(q0),
+        "actor_trained": jnp.asarray(train_actor, jnp.float32),
+    }
     return DDPGState(actor, critic, target_actor, target_critic, actor_opt, critic_opt, state.anchor), metrics

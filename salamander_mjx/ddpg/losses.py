@@ -1,4 +1,6 @@
-"""DDPG losses: the TD target and critic loss of eq. (9)-(10) and the actor objective of eq. (4)."""
+"""DDPG losses: the TD target and critic loss of eq. (9)-(10) and the actor objective of eq. (4).
+
+`heads` everywhere is the actor's static tanh-head mask (`networks.actor_apply`)."""
 
 from __future__ import annotations
 
@@ -8,15 +10,14 @@ from salamander_mjx.ddpg import networks
 from salamander_mjx.ddpg.replay import Transition
 
 
-def td_target(batch: Transition, target_actor, target_critic, gamma) -> jnp.ndarray:
-    """y = r + gamma^h (1 - terminated) Q'(s', mu'(s')), h = batch.horizon (1 for the one-step
-    target of eq. (9); the number of summed steps for n-step transitions): time-limit truncation
-    bootstraps (it is not stored as termination), termination does not. With a critic pair, Q' is
-    the smaller of the two target critics (clipped double-Q, TD3)."""
-    a_next = networks.actor_apply(target_actor, batch.next_obs)
+def td_target(batch: Transition, target_actor, target_critic, gamma, heads) -> jnp.ndarray:
+    """y = r + gamma (1 - terminated) Q'(s', mu'(s')), eq. (9): time-limit truncation bootstraps
+    (it is not stored as termination), termination does not. With a critic pair, Q' is the
+    smaller of the two target critics (clipped double-Q, TD3)."""
+    a_next = networks.actor_apply(target_actor, batch.next_obs, heads)
     q_next = jnp.min(networks.critic_values(target_critic, batch.next_obs, a_next), axis=0)
-    discount = jnp.where(batch.horizon == 1.0, gamma, jnp.asarray(gamma, jnp.float32) ** batch.horizon)
-    return batch.reward + discount * (1.0 - batch.terminated) * q_next
+    discount = jnp.where(batch.terminated > 0, 0.0, gamma)  # terminated is 0 or 1
+    return batch.reward + discount * q_next
 
 
 def critic_loss(critic, batch: Transition, y) -> jnp.ndarray:
@@ -31,28 +32,16 @@ def critic_loss_and_values(critic, batch: Transition, y):
     return jnp.sum(jnp.mean((y - q) ** 2, axis=-1)), q
 
 
-def actor_loss(actor, critic, obs, anchor=None, anchor_weight=0.0, next_obs=None, smooth_weight=0.0) -> jnp.ndarray:
+def actor_loss(actor, critic, obs, heads, anchor=None, anchor_weight=0.0) -> jnp.ndarray:
     """-mean Q(s, mu(s)): its gradient is the deterministic policy gradient of eq. (5).
 
     With an `anchor` actor (the frozen pre-trained one) and anchor_weight lambda > 0, adds
     lambda * mean_s sum_i (mu_i(s) - mu0_i(s))^2: a pull towards the pre-trained gait that the
     critic's gradient must outweigh (as in TD3+BC), so action dimensions about which the critic
-    knows nothing do not drift under Adam's scale-free steps. lambda = 0 is plain DDPG.
-    anchor_weight: a scalar, or one weight per state [batch] (a state-dependent prior, e.g. a
-    stronger pull on the states the pre-training was labelled on).
-
-    With `next_obs` (the replayed s') and smooth_weight lambda_T > 0, adds the temporal smoothness
-    term of CAPS (Mysore et al. 2021), lambda_T * mean_s sum_i (mu_i(s) - mu_i(s'))^2: the actions
-    of consecutive states are pulled together (both ends carry the gradient), so the policy does not
-    switch gait from one control step to the next on small changes of the state."""
-    a = networks.actor_apply(actor, obs)
+    knows nothing do not drift under Adam's scale-free steps. lambda = 0 is plain DDPG."""
+    a = networks.actor_apply(actor, obs, heads)
     loss = -jnp.mean(networks.critic_apply(critic, obs, a))
-    if next_obs is not None:
-        loss = loss + smooth_weight * jnp.mean(jnp.sum((a - networks.actor_apply(actor, next_obs)) ** 2, axis=-1))
     if anchor is None:
         return loss
-    a0 = networks.actor_apply(anchor, obs)
-    dist = jnp.sum((a - a0) ** 2, axis=-1)
-    if jnp.ndim(anchor_weight) == 0:
-        return loss + anchor_weight * jnp.mean(dist)
-    return loss + jnp.mean(anchor_weight * dist)
+    a0 = networks.actor_apply(anchor, obs, heads)
+    return loss + anchor_weight * jnp.mean(jnp.sum((a - a0) ** 2, axis=-1))

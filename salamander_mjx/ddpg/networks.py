@@ -1,13 +1,12 @@
 """Actor and critic MLPs (Sect. 3.2): two hidden ReLU layers of 500 and 300 units.
 
 Parameters are plain pytrees: a list of {"w": [in, out], "b": [out]} per layer.
-Actor: state [.., 7] -> action [.., 26] in [-1, 1]. The paper uses tanh output heads for the
-angle-scaling parameters (the eps_k) and sigmoid heads for the rest; a sigmoid head s in (0, 1)
-is mapped onto the env's normalized action by 2 s - 1, so both kinds land in (-1, 1).
-Critic: (state [.., 7], action [.., 26]) -> Q [..], linear output; with privileged critic
-features (asymmetric actor-critic) its state is [.., 7 + 7] and the actor reads the first 7.
-Optionally a pair of critics (clipped double-Q, as in TD3): their parameters stacked on a leading
-axis of 2.
+Actor: state [.., obs] -> action [.., act] in (-1, 1). The paper uses tanh output heads for some
+outputs (the env's `ActionSpec.tanh_heads`: its angle scalings) and sigmoid heads for the rest;
+a sigmoid head s in (0, 1) is mapped onto the normalized action by 2 s - 1.
+Critic: (state [.., obs], action [.., act]) -> Q [..], linear output. Optionally a pair of
+critics (clipped double-Q, as in TD3): their parameters stacked on a leading axis of 2.
+Nothing here knows the robot: sizes and heads come from the env.
 """
 
 from __future__ import annotations
@@ -16,11 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from salamander_mjx import cpg
-
 HIDDEN = (500, 300)
-TANH_HEADS = np.array([n.startswith("eps_") for n in cpg.PARAM_NAMES])
-"""Which of the 26 outputs use tanh heads (angle scaling); the others use sigmoid heads."""
 
 
 def mlp_init(key: jax.Array, sizes, final_scale: float = 3e-3) -> list:
@@ -30,8 +25,12 @@ def mlp_init(key: jax.Array, sizes, final_scale: float = 3e-3) -> list:
     for i, (k, n_in, n_out) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
         kw, kb = jax.random.split(k)
         lim = final_scale if i == len(sizes) - 2 else 1.0 / np.sqrt(n_in)
-        params.append({"w": jax.random.uniform(kw, (n_in, n_out), jnp.float32, -lim, lim),
-                       "b": jax.random.uniform(kb, (n_out,), jnp.float32, -lim, lim)})
+        params.append(
+            {
+                "w": jax.random.uniform(kw, (n_in, n_out), jnp.float32, -lim, lim),
+                "b": jax.random.uniform(kb, (n_out,), jnp.float32, -lim, lim),
+            }
+        )
     return params
 
 
@@ -42,20 +41,20 @@ def mlp_apply(params: list, x: jax.Array) -> jax.Array:
     return x @ params[-1]["w"] + params[-1]["b"]
 
 
-def actor_init(key: jax.Array, obs_size: int = 7, action_size: int = 26, hidden=HIDDEN) -> list:
+def actor_init(key: jax.Array, obs_size: int, action_size: int, hidden=HIDDEN) -> list:
     return mlp_init(key, (obs_size, *hidden, action_size))
 
 
-def actor_apply(params: list, obs: jax.Array) -> jax.Array:
-    """Deterministic policy mu(s): [.., obs] -> [.., 26] in (-1, 1). The actor reads the first
-    `in` features of obs, `in` its input size (7): a replayed state with privileged critic
-    features appended (ddpg.critic_state=privileged) gives the actor the same 7-d state."""
+def actor_apply(params: list, obs: jax.Array, tanh_heads) -> jax.Array:
+    """Deterministic policy mu(s): [.., obs] -> [.., act] in (-1, 1); tanh_heads [act] bool
+    (static) selects tanh output heads, the others are sigmoid heads mapped by 2 s - 1. The
+    actor reads the first `in` features of obs, `in` its input size."""
     z = mlp_apply(params, obs[..., : params[0]["w"].shape[-2]])
-    heads = jnp.asarray(TANH_HEADS[: z.shape[-1]])
+    heads = jnp.asarray(np.asarray(tanh_heads, bool))
     return jnp.where(heads, jnp.tanh(z), 2.0 * jax.nn.sigmoid(z) - 1.0)
 
 
-def critic_init(key: jax.Array, obs_size: int = 7, action_size: int = 26, hidden=HIDDEN, n_critics: int = 1) -> list:
+def critic_init(key: jax.Array, obs_size: int, action_size: int, hidden=HIDDEN, n_critics: int = 1) -> list:
     """One critic, or `n_critics` independently initialised ones stacked on a leading axis."""
     sizes = (obs_size + action_size, *hidden, 1)
     if n_critics == 1:

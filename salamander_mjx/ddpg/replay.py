@@ -11,12 +11,11 @@ import jax.numpy as jnp
 class Transition(NamedTuple):
     """One transition per env; leading axis [n] when batched."""
 
-    obs: jax.Array  # [.., 7]
-    action: jax.Array  # [.., 26] normalized
+    obs: jax.Array  # [.., obs]
+    action: jax.Array  # [.., act] normalized
     reward: jax.Array  # [..]
-    next_obs: jax.Array  # [.., 7] the true next observation (before any auto-reset)
+    next_obs: jax.Array  # [.., obs] the true next observation (before any auto-reset)
     terminated: jax.Array  # [..] 1 if the episode ended by termination (no bootstrap)
-    horizon: jax.Array  # [..] env steps the reward sums (1; up to n for n-step returns, nstep.py)
 
 
 class ReplayState(NamedTuple):
@@ -29,8 +28,11 @@ def replay_init(capacity: int, obs_size: int, action_size: int) -> ReplayState:
     if capacity < 1:
         raise ValueError(f"replay capacity={capacity}: must be >= 1")
     z = lambda *s: jnp.zeros((capacity, *s), jnp.float32)  # noqa: E731
-    return ReplayState(Transition(z(obs_size), z(action_size), z(), z(obs_size), z(), z()),
-                       jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
+    return ReplayState(
+        Transition(z(obs_size), z(action_size), z(), z(obs_size), z()),
+        jnp.zeros((), jnp.int32),
+        jnp.zeros((), jnp.int32),
+    )
 
 
 def finite_mask(batch: Transition) -> jax.Array:
@@ -60,7 +62,9 @@ def replay_add(state: ReplayState, batch: Transition, valid: jax.Array | None = 
     # Rows beyond k are written to a slot and then restored: keep the old contents there.
     data = jax.tree.map(
         lambda buf, x: buf.at[slot].set(jnp.where(write.reshape((-1,) + (1,) * (x.ndim - 1)), x, buf[slot])),
-        state.data, rows)
+        state.data,
+        rows,
+    )
     return ReplayState(data, (state.insert_pos + k) % capacity, jnp.minimum(state.size + k, capacity))
 
 

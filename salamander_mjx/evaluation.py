@@ -1,0 +1,121 @@
+"""Whole episodes from the start line: success, outcomes, progress and the CPG parameters used.
+
+    results = evaluation.evaluate(cfg, [policy.load("runs/my-run"), policy.load("paper_ground")], 64)
+
+Several policies run in one batched rollout (`rollout.run`), each on the same `n_episodes` starts
+(episode i starts from the same CPG phases for every policy), so their results are paired. Knows
+nothing of any learner: a policy is a `policy.Policy`.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import jax
+import numpy as np
+
+from salamander_mjx import cpg, rollout
+from salamander_mjx import env as env_lib
+from salamander_mjx.config import Config
+from salamander_mjx.env import SalamanderEnv
+from salamander_mjx.policy import Policy
+
+OUTCOME_KEYS = ("reached", "left_side", "behind", "bad_state", "time_limit")
+"""The outcome fractions `evaluate` reports (every episode has exactly one)."""
+
+
+def _record(step: rollout.Step):
+    nxt = step.next
+    return {
+        "alive": step.alive,
+        "outcome": nxt.info["outcome"],
+        "params": cpg.from_action(step.action),
+        "mud": env_lib.in_mud(step.state.obs),
+        "xy": env_lib.girdle_xy(nxt.obs),
+        "flipped": nxt.metrics["uprightness"] < 0.0,
+    }
+
+
+def _y0(s0):
+    return env_lib.girdle_y(s0.obs)
+
+
+def evaluate(
+    cfg: Config, policies: Policy | Sequence[Policy], n_episodes: int, env: SalamanderEnv | None = None
+):
+    """Deterministic episodes from the start line for each policy (paired starts, one rollout).
+
+    Args:
+      cfg: configuration (its seed draws the starts: episode i resets from key i of PRNGKey(seed)).
+      policies: a `Policy` or a sequence of them.
+      n_episodes: episodes per policy.
+      env: the env to use (default: the shared one for cfg).
+    Returns:
+      one dict per policy (a single dict for a single policy): success_rate, reached [n], outcome
+      (the fraction of episodes of each of OUTCOME_KEYS, from the env's `info["outcome"]`),
+      flipped_rate / flipped [n] (a girdle turned upside down at some step; not an outcome of its
+      own), progress [n] (y at the episode's end minus at the start [m]; an exploded episode ends
+      where it was one step before its reset), time_to_target [n] [s] (nan if not reached),
+      mean_params_ground / mean_params_mud [26] (physical units, Table 1 order; nan if that
+      terrain was never seen), trace (xy [T, n, 2], drive [T, n], NaN after each episode's end).
+    """
+    single = isinstance(policies, Policy)
+    pols = (policies,) if single else tuple(policies)
+    env = env or rollout.env_for(cfg)
+    n_steps = int(round(cfg.task.episode_length_s / env.dt))
+    keys = jax.random.split(jax.random.PRNGKey(cfg.seed), n_episodes)
+    res = rollout.run(env, pols, n_steps, keys=keys, record=_record, initial=_y0)
+    out = [
+        _episode_results(
+            env,
+            {k: v[:, i * n_episodes : (i + 1) * n_episodes] for k, v in res.records.items()},
+            res.initial[i * n_episodes : (i + 1) * n_episodes],
+        )
+        for i in range(len(pols))
+    ]
+    return out[0] if single else out
+
+
+def _episode_results(env: SalamanderEnv, o: dict, y0: np.ndarray) -> dict:
+    """The `evaluate` dict of one policy from its records (each [T, n, ..])."""
+    alive, mud = o["alive"], o["mud"]
+    n = alive.shape[1]
+    last = alive.sum(axis=0) - 1  # the step that ended the episode (or the last step)
+    ended = o["outcome"][np.maximum(last, 0), np.arange(n)] * (last >= 0)
+    ended = np.where(alive[-1] & (ended == env_lib.RUNNING), env_lib.TIME_LIMIT, ended)  # ran out of steps
+    name = np.array(env_lib.OUTCOMES)[ended]
+    reached = name == "reached"
+    bad = name == "bad_state"
+    end = np.where(bad, last - 1, last)  # an exploded env was reset to the start: one step before
+    xy = o["xy"]
+    end_xy = np.where(
+        (end >= 0)[:, None], xy[np.maximum(end, 0), np.arange(n)], np.stack([np.zeros(n), y0], 1)
+    )
+    flipped = (o["flipped"] & alive).any(axis=0)
+
+    def mean_params(mask):
+        w = (mask & alive)[..., None]
+        cnt = w.sum(axis=(0, 1))
+        return np.where(cnt > 0, (o["params"] * w).sum(axis=(0, 1)) / np.maximum(cnt, 1), np.nan)
+
+    drive = env.action_spec.exploration
+    return {
+        "success_rate": float(reached.mean()),
+        "reached": reached,
+        "outcome": {k: float((name == k).mean()) for k in OUTCOME_KEYS},
+        "flipped_rate": float(flipped.mean()),
+        "flipped": flipped,
+        "progress": end_xy[:, 1] - y0,
+        "time_to_target": np.where(reached, (last + 1) * env.dt, np.nan),
+        "mean_params_ground": mean_params(~mud),
+        "mean_params_mud": mean_params(mud),
+        "trace": {
+            "xy": np.where((alive & ~(o["outcome"] == env_lib.BAD_STATE))[..., None], xy, np.nan),
+            "drive": np.where(alive, o["params"][:, :, drive], np.nan),
+        },
+    }
+
+
+def binomial_se(p: float, n: int) -> float:
+    """Standard error of a success rate p measured over n episodes, sqrt(p (1 - p) / n)."""
+    return float(np.sqrt(max(p * (1.0 - p), 0.0) / max(n, 1)))

@@ -1,0 +1,124 @@
+"""What drives the CPG in a rollout: one `Policy` type for fixed gaits, terrain switches and actors.
+
+    policy.load("paper_ground")          Table 1 ground column, every step
+    policy.load("paper_switch")          ground column on ground, mud column in mud (`by_terrain`)
+    policy.load("runs/my-run")           a training run's latest actor (also a checkpoint .npz)
+    policy.fixed(params)                 any physical CPG parameter vector [26]
+    policy.by_terrain(ground, mud)       two of them, switched on the observed terrain
+    policy.actor(weights)                actor MLP weights (list of {"w", "b"}, `ddpg.networks`)
+    policy.act(p, obs)                   action [.., 26] in [-1, 1], inside jitted code
+
+A `Policy` is a pytree: its `kind` and `name` are static, its parameters are ordinary arrays, so
+new weights reuse compiled code and a policy is passed to jitted functions as an argument. A
+tuple of policies drives equal blocks of a batch (`act`), which is how evaluation runs several
+policies on paired starts in one rollout. Everything is validated before anything compiles.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from salamander_mjx import cpg, env as env_lib
+from salamander_mjx.ddpg import networks
+
+NAMED = ("paper_ground", "paper_mud", "paper_switch")
+
+
+@struct.dataclass
+class Policy:
+    """params: "fixed": action [26] (or [N, 26], one gait per env of a batch of N);
+    "by_terrain": actions [2, 26] (ground row, mud row; or [2, N, 26] per env); "actor": the
+    actor MLP's layers.
+    name: a label for tables and plots."""
+
+    params: Any
+    kind: str = struct.field(pytree_node=False)
+    name: str = struct.field(pytree_node=False, default="")
+
+
+def _check_gait(params) -> np.ndarray:
+    p = np.asarray(params, dtype=np.float64)
+    if p.shape != (cpg.N_PARAMS,):
+        raise ValueError(f"policy: a fixed gait needs {cpg.N_PARAMS} CPG parameters, got shape {p.shape}")
+    for i, (v, lo, hi) in enumerate(zip(p, cpg.PARAM_LOW, cpg.PARAM_HIGH)):
+        if not np.isfinite(v) or v < lo - 1e-6 or v > hi + 1e-6:
+            raise ValueError(f"policy: {cpg.PARAM_NAMES[i]}={float(v)!r}: allowed [{lo:g}, {hi:g}] (finite)")
+    return p.astype(np.float32)
+
+
+def fixed(params, name: str = "fixed") -> Policy:
+    """A fixed gait from physical CPG parameters [26]; raises ValueError naming a bad entry."""
+    return Policy(jnp.asarray(cpg.to_action(_check_gait(params)), jnp.float32), "fixed", name)
+
+
+def by_terrain(ground_params, mud_params, name: str = "by_terrain") -> Policy:
+    """A non-learned terrain switch: one fixed gait on ground, another in mud (physical [26]
+    each), e.g. Table 1's two columns."""
+    g, m = fixed(ground_params).params, fixed(mud_params).params
+    return Policy(jnp.stack([g, m]), "by_terrain", name)
+
+
+def actor(weights, name: str = "policy") -> Policy:
+    """A trained actor: `weights` is a list of {"w": [in, out], "b": [out]} layers."""
+    if not (isinstance(weights, (list, tuple)) and weights and all(isinstance(x, dict) for x in weights)):
+        raise ValueError("policy: actor weights must be a non-empty list of {'w', 'b'} layers")
+    return Policy([{"w": jnp.asarray(x["w"]), "b": jnp.asarray(x["b"])} for x in weights], "actor", name)
+
+
+def with_drive(params, drive: float) -> np.ndarray:
+    """A copy of physical CPG parameters [26] with the drive set to `drive` (validated)."""
+    p = np.array(params, np.float32)
+    p[env_lib.ACTION_SPEC.exploration] = drive
+    return _check_gait(p)
+
+
+def load(spec) -> Policy:
+    """Any accepted description (module docstring) as a `Policy`; raises ValueError if unknown."""
+    if isinstance(spec, Policy):
+        return spec
+    if isinstance(spec, str) and spec.lower() in NAMED:
+        name = spec.lower()
+        if name == "paper_switch":
+            return by_terrain(cpg.PAPER_GROUND, cpg.PAPER_MUD, "PAPER_GROUND->PAPER_MUD")
+        return fixed(cpg.PAPER_GROUND if name == "paper_ground" else cpg.PAPER_MUD, name.upper())
+    if isinstance(spec, (str, pathlib.Path)):
+        from salamander_mjx import rundir  # a run directory or checkpoint file
+
+        p = pathlib.Path(spec)
+        if not (p.is_dir() or (p.suffix == ".npz" and p.is_file())):
+            raise ValueError(
+                f"policy: {str(spec)!r} is neither a run directory nor a checkpoint .npz, "
+                f"nor one of {', '.join(NAMED)}"
+            )
+        return actor(rundir.load_actor(p), f"policy:{p.name}")
+    if isinstance(spec, (list, tuple)) and spec and isinstance(spec[0], dict):
+        return actor(spec)
+    return fixed(spec)
+
+
+def act(policies: Policy | Sequence[Policy], obs: jax.Array) -> jax.Array:
+    """Action [N, 26] in [-1, 1] for observations [N, 7] (jittable). With a tuple of k policies,
+    policy i acts on rows [i N/k, (i+1) N/k) (N must split evenly)."""
+    if isinstance(policies, Policy):
+        return _act_one(policies, obs)
+    k = len(policies)
+    if obs.shape[0] % k:
+        raise ValueError(f"policy.act: {obs.shape[0]} observations do not split into {k} equal blocks")
+    n = obs.shape[0] // k
+    return jnp.concatenate([_act_one(p, obs[i * n : (i + 1) * n]) for i, p in enumerate(policies)])
+
+
+def _act_one(p: Policy, obs: jax.Array) -> jax.Array:
+    if p.kind == "fixed":
+        return jnp.broadcast_to(p.params, obs.shape[:-1] + (cpg.N_PARAMS,))
+    if p.kind == "by_terrain":
+        return jnp.where(env_lib.in_mud(obs)[..., None], p.params[1], p.params[0])
+    if p.kind == "actor":
+        return networks.actor_apply(p.params, obs, env_lib.ACTION_SPEC.tanh_heads)
+    raise ValueError(f"policy: kind={p.kind!r}: allowed: fixed, by_terrain, actor")

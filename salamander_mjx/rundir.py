@@ -1,0 +1,181 @@
+"""A training run's directory, written and read by this module only.
+
+    runs/<name>/
+      config.yaml          the resolved config (every field)
+      pretrain_loss.json   supervised pre-training MSE per epoch
+      metrics.jsonl        one row per training chunk (`training.summarize`)
+      episodes.json        every finished training episode: chunk, return, qmax, reached, progress
+      startup.json         seconds from the call to a compiled chunk, and its phases
+      eval.json            the final evaluation (`training.eval_report`)
+      checkpoints/         `checkpoint` files: the whole training state, atomically replaced
+      plots/*.png          figures (`plots`)
+      tb/                  TensorBoard events, if tensorboardX is installed
+
+Every file is replaced atomically (temporary name, fsync, rename) or appended line by line, so a
+crash or SIGTERM never leaves a half-written file in place of a good one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+
+import numpy as np
+import yaml
+
+from salamander_mjx import checkpoint
+
+ACTOR_PREFIX = "ddpg/actor"
+"""Checkpoint leaf names of the actor's layers: ddpg/actor/<i>/w and ddpg/actor/<i>/b."""
+
+
+def _atomic_text(path: pathlib.Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _json_safe(x):
+    """JSON-ready copy: numpy arrays and scalars as lists and floats, non-finite floats as None."""
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _json_safe(x.tolist())
+    if isinstance(x, (np.bool_, bool)):
+        return bool(x)
+    if isinstance(x, (np.integer, int)):
+        return int(x)
+    if isinstance(x, (np.floating, float)):
+        return float(x) if np.isfinite(x) else None
+    return x
+
+
+class RunDir:
+    """The files of one run directory (see the module docstring)."""
+
+    def __init__(self, path):
+        self.path = pathlib.Path(path)
+        self.checkpoints = self.path / "checkpoints"
+        self.plots = self.path / "plots"
+
+    def create(self, config: dict) -> None:
+        """Start a new run here: refuses a directory that already holds checkpoints."""
+        if self.checkpoints.exists() and any(self.checkpoints.iterdir()):
+            raise ValueError(
+                f"run directory {self.path} already has checkpoints: resume it or use another one"
+            )
+        self.plots.mkdir(parents=True, exist_ok=True)
+        _atomic_text(self.path / "config.yaml", yaml.safe_dump(config, sort_keys=False))
+
+    def is_run(self) -> bool:
+        return (self.path / "config.yaml").is_file()
+
+    def config(self) -> dict:
+        if not self.is_run():
+            raise ValueError(f"{self.path} is not a run directory (no config.yaml)")
+        return yaml.safe_load((self.path / "config.yaml").read_text())
+
+    # ----- logs ---------------------------------------------------------------------------
+    def append_metrics(self, row: dict) -> None:
+        """One line per chunk; a figure not measured in that chunk is NaN (Python's json reads it)."""
+        with open(self.path / "metrics.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+
+    def metrics(self) -> list[dict]:
+        p = self.path / "metrics.jsonl"
+        return [json.loads(x) for x in p.read_text().splitlines() if x.strip()] if p.is_file() else []
+
+    def episodes(self) -> list[dict]:
+        p = self.path / "episodes.json"
+        return json.loads(p.read_text()) if p.is_file() else []
+
+    def save_episodes(self, episodes: list[dict]) -> None:
+        _atomic_text(self.path / "episodes.json", json.dumps(episodes))
+
+    def truncate(self, chunk: int) -> None:
+        """Drop metric rows and episodes logged after `chunk` (a resume recomputes them)."""
+        rows = [r for r in self.metrics() if r["chunk"] <= chunk]
+        _atomic_text(self.path / "metrics.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
+        if (self.path / "episodes.json").is_file():
+            self.save_episodes([e for e in self.episodes() if e["chunk"] <= chunk])
+
+    def pretrain_loss(self) -> list[float] | None:
+        p = self.path / "pretrain_loss.json"
+        return json.loads(p.read_text()) if p.is_file() else None
+
+    def save_pretrain_loss(self, losses) -> None:
+        _atomic_text(self.path / "pretrain_loss.json", json.dumps([float(x) for x in np.asarray(losses)]))
+
+    def startup(self) -> dict | None:
+        p = self.path / "startup.json"
+        return json.loads(p.read_text()) if p.is_file() else None
+
+    def save_startup(self, phases: dict) -> None:
+        _atomic_text(self.path / "startup.json", json.dumps(_json_safe(phases), indent=1))
+
+    def eval(self) -> dict | None:
+        p = self.path / "eval.json"
+        return json.loads(p.read_text()) if p.is_file() else None
+
+    def save_eval(self, result: dict) -> None:
+        _atomic_text(self.path / "eval.json", json.dumps(_json_safe(result), indent=1))
+
+    # ----- checkpoints --------------------------------------------------------------------
+    def save_checkpoint(self, chunk: int, state, config: dict, meta: dict | None = None) -> pathlib.Path:
+        return checkpoint.save(self.checkpoints, chunk, state, config, meta)
+
+    def latest_checkpoint(self) -> pathlib.Path | None:
+        return checkpoint.latest(self.checkpoints)
+
+    def load(self) -> dict:
+        """The run as data: dir, config (dict), metrics and episodes (pandas DataFrames),
+        pretrain_loss (list), eval (dict, None until the run has finished)."""
+        import pandas as pd
+
+        return {
+            "dir": self.path,
+            "config": self.config(),
+            "metrics": pd.DataFrame(self.metrics()),
+            "episodes": pd.DataFrame(self.episodes()),
+            "eval": self.eval(),
+            "pretrain_loss": self.pretrain_loss() or [],
+        }
+
+
+def load_run(run_dir) -> dict:
+    """`RunDir(run_dir).load()`: a training run directory as data."""
+    return RunDir(run_dir).load()
+
+
+def load_actor(path) -> list:
+    """The actor weights of a run: `path` is a run directory (latest checkpoint), its
+    `checkpoints/` folder or a checkpoint `.npz`. Read by name (ACTOR_PREFIX/<i>/w, b)."""
+    p = pathlib.Path(path)
+    if p.is_dir():
+        npz = checkpoint.latest(p / "checkpoints" if (p / "checkpoints").is_dir() else p)
+        if npz is None:
+            raise ValueError(
+                f"policy: {p} holds no checkpoint (expected a run directory or checkpoints/ with LATEST)"
+            )
+    elif p.suffix == ".npz" and p.is_file():
+        npz = p
+    else:
+        raise ValueError(f"policy: {str(path)!r} is neither a run directory nor a checkpoint .npz")
+    manifest = json.loads(npz.with_suffix(".json").read_text())
+    n_layers = sum(
+        1 for name in manifest["names"] if name.startswith(ACTOR_PREFIX + "/") and name.endswith("/w")
+    )
+    names = [f"{ACTOR_PREFIX}/{i}/{k}" for i in range(n_layers) for k in ("w", "b")]
+    leaves = checkpoint.read_leaves(npz, names)
+    if n_layers == 0 or len(leaves) != len(names):
+        raise ValueError(f"policy: checkpoint {npz} holds no complete actor ({ACTOR_PREFIX}/<i>/w, b)")
+    return [
+        {"w": leaves[f"{ACTOR_PREFIX}/{i}/w"], "b": leaves[f"{ACTOR_PREFIX}/{i}/b"]} for i in range(n_layers)
+    ]

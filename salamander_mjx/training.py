@@ -1,0 +1,368 @@
+"""The training run: supervised pre-training, DDPG chunks, logs, checkpoints, evaluation, plots.
+
+    import salamander_mjx as sm
+    result = sm.training.train(sm.load_config("smoke"), "runs/my-smoke")   # eval.json as a dict
+    sm.training.train(None, "runs/my-smoke", resume=True)                 # continue a stopped run
+
+This is the impure outer loop around the pure, jitted chunks of `ddpg.train.make_train`: a tqdm
+progress bar over env steps, one `metrics.jsonl` row per chunk, checkpoints every
+`train.checkpoint_every` chunks, SIGTERM / Ctrl-C handled (checkpoint at the end of the running
+chunk, then return), and the final evaluation of the policy against the fixed Table 1 ground gait
+on paired starts. Resuming continues bitwise identically to an uninterrupted run. Everything is
+written through `rundir.RunDir`. `python -m experiments.train` is argument parsing plus this call.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import signal
+import threading
+import time
+
+import numpy as np
+
+from salamander_mjx import config as C
+from salamander_mjx.rundir import RunDir
+
+FAULT_ENV = "SALAMANDER_FAULT_AFTER_CHUNK"
+"""Test hook: the process kills itself (SIGKILL) right after this chunk, like a preempted job."""
+
+
+class _StopFlag:
+    """Set by SIGTERM / SIGINT while `train` runs; the loop checks it after every chunk."""
+
+    def __init__(self):
+        self.requested = False
+        self._old = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):  # noqa: ARG002
+        self.requested = True
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
+
+
+def config_diff(saved: dict, current: dict, prefix: str = "") -> str:
+    """The first field that differs: 'ddpg.tau: 0.005 in the checkpoint, 0.01 in config.yaml'."""
+    for k in sorted(set(saved) | set(current)):
+        a, b = saved.get(k, "<missing>"), current.get(k, "<missing>")
+        if isinstance(a, dict) and isinstance(b, dict):
+            d = config_diff(a, b, f"{prefix}{k}.")
+            if d:
+                return d
+        elif a != b:
+            return f"{prefix}{k}: {a!r} in the checkpoint, {b!r} in config.yaml"
+    return ""
+
+
+def summarize(stats: dict, chunk: int, env_steps: int, updates: int, wall: float) -> dict:
+    """One metrics.jsonl row from a chunk's stats (each [steps, num_envs] or [steps])."""
+    done = stats["done"]
+    n_ep = int(done.sum())
+    upd = stats["updated"]
+
+    def mean_if(k):  # over the steps that updated (and, for the actor loss, trained the actor)
+        v = stats[k][upd]
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if v.size else float("nan")
+
+    return {
+        "chunk": chunk,
+        "env_steps": env_steps,
+        "updates": updates,
+        "episodes": n_ep,
+        "reward_mean": float(stats["reward"].mean()),
+        "episode_return_mean": float(stats["return"][done].mean()) if n_ep else float("nan"),
+        "success_rate": float(stats["reached"][done].mean()) if n_ep else float("nan"),
+        "q_mean": mean_if("q_mean"),
+        "q_max": mean_if("q_max"),
+        "critic_loss": mean_if("critic_loss"),
+        "actor_loss": mean_if("actor_loss"),
+        "drive_mean": float(stats["env/drive"].mean()),
+        "in_mud_fraction": float(stats["env/in_mud"].mean()),
+        "bad_states": int(stats["bad"].sum()),
+        "wall_s": wall,
+        "env_steps_per_s": done.size / max(wall, 1e-9),
+    }
+
+
+def finished_episodes(stats: dict, chunk: int) -> list[dict]:
+    """The episodes that ended in this chunk, in order: return, qmax, reached, progress [m]."""
+    out = []
+    for t_idx, e_idx in zip(*np.nonzero(stats["done"])):
+        out.append(
+            {
+                "chunk": chunk,
+                "return": float(stats["return"][t_idx, e_idx]),
+                "qmax": float(stats["qmax"][t_idx, e_idx]),
+                "reached": bool(stats["reached"][t_idx, e_idx]),
+                "progress": float(stats["env/progress"][t_idx, e_idx]),
+            }
+        )
+    return out
+
+
+def _listify(a):
+    return [None if not np.isfinite(x) else float(x) for x in np.asarray(a, np.float64)]
+
+
+def eval_report(cfg: C.Config, ev: dict, base: dict, extra: dict) -> dict:
+    """eval.json: the policy (`ev`) beside the fixed PAPER_GROUND gait (`base`) on paired starts."""
+    from salamander_mjx import cpg
+
+    return {
+        "success_rate": ev["success_rate"],
+        "baseline_success_rate": base["success_rate"],
+        "eval_episodes": cfg.train.eval_episodes,
+        "mean_progress_m": float(np.mean(ev["progress"])),
+        "baseline_mean_progress_m": float(np.mean(base["progress"])),
+        "mean_time_to_target_s": float(np.nanmean(ev["time_to_target"])) if ev["reached"].any() else None,
+        "outcome": ev["outcome"],
+        "baseline_outcome": base["outcome"],
+        "flipped_rate": ev["flipped_rate"],
+        "baseline_flipped_rate": base["flipped_rate"],
+        "param_names": list(cpg.PARAM_NAMES),
+        "mean_params_ground": _listify(ev["mean_params_ground"]),
+        "mean_params_mud": _listify(ev["mean_params_mud"]),
+        "paper_ground": _listify(cpg.PAPER_GROUND),
+        "paper_mud": _listify(cpg.PAPER_MUD),
+        **extra,
+    }
+
+
+def _tensorboard(run: RunDir):
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(run.path / "tb"))
+
+
+def train(
+    cfg: C.Config | None, out_dir, resume: bool = False, progress: bool = True, log=print
+) -> dict | None:
+    """Run (or resume) a training run in `out_dir`; returns the eval.json dict, or None when a
+    SIGTERM / Ctrl-C stopped it (a checkpoint was saved; resume with resume=True).
+
+    Args:
+      cfg: the config (None with resume: the run's config.yaml).
+      out_dir: the run directory (created; must hold no checkpoints unless resuming).
+      resume: continue from the latest checkpoint (bitwise identical to an uninterrupted run).
+      progress: show a tqdm progress bar over env steps (stderr).
+      log: where the one-line messages go (pre-training, ready, stop, eval).
+    Raises:
+      ConfigError: a bad config, or a resume whose config differs from the run's.
+      ValueError: an incompatible or corrupt checkpoint, num_envs not divisible by the devices.
+    """
+    t_launch = time.time()
+    run = RunDir(out_dir)
+    if resume:
+        saved = C.from_dict(run.config())
+        if cfg is not None and C.to_dict(cfg) != C.to_dict(saved):
+            raise C.ConfigError(
+                f"resume {run.path}: the given config differs from the run's: "
+                f"{config_diff(C.to_dict(saved), C.to_dict(cfg))}"
+            )
+        cfg = saved
+    elif cfg is None:
+        raise C.ConfigError("train: a config is needed to start a run (cfg=None only with resume=True)")
+    with _StopFlag() as stop:
+        return _train(cfg, run, resume, progress, log, stop, t_launch)
+
+
+def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag, t_launch: float):
+    import jax
+    import jax.numpy as jnp
+
+    from salamander_mjx import evaluation, parallel, plots, policy, rollout
+    from salamander_mjx.ddpg import networks
+    from salamander_mjx.ddpg import train as T
+
+    phase = {}
+    parallel.check_divisible(cfg.train.num_envs)
+    cfg_dict = C.to_dict(cfg)
+    if not resume:
+        run.create(cfg_dict)
+    t0 = time.time()
+    env = rollout.env_for(cfg)
+    fns = T.make_train(cfg, env)
+    phase["env_build_s"] = time.time() - t0
+    k_pre, k_init = jax.random.split(jax.random.PRNGKey(cfg.seed))
+    chunk_fn = jax.jit(fns.chunk, donate_argnums=0)
+    n_chunks = -(-cfg.train.total_env_steps // (cfg.train.num_envs * cfg.train.steps_per_chunk))
+
+    # Trace the chunk first, on an abstract state (shapes only): tracing is Python-bound and ran
+    # 2-3x slower while the pre-training's XLA threads held both cores (measured 7.9 s vs 2.9 s).
+    t0 = time.time()
+    actor_shape = jax.eval_shape(
+        lambda k: networks.actor_init(k, env.observation_size, env.action_size), k_init
+    )
+    abstract = T.abstract(jax.eval_shape(fns.init, k_init, actor_shape))
+    lowered = chunk_fn.lower(abstract)
+    phase["trace_s"] = time.time() - t0
+
+    # Supervised pre-training (deterministic from the seed; skipped on resume: the checkpoint
+    # replaces the whole state). Dispatched without waiting: it runs while the chunk compiles.
+    t0 = time.time()
+    start_chunk = 0
+    losses = run.pretrain_loss() if resume else None
+    if resume:
+        path = run.latest_checkpoint()
+        if path is None:
+            raise ValueError(f"resume {run.path}: no checkpoint in {run.checkpoints}")
+        from salamander_mjx import checkpoint
+
+        ts, manifest = checkpoint.load(path, abstract)
+        saved = C.to_dict(C.from_dict(manifest["config"]))
+        if saved != cfg_dict:
+            raise ValueError(
+                f"checkpoint {path}: its config differs from {run.path}/config.yaml: "
+                f"{config_diff(saved, cfg_dict)}"
+            )
+        start_chunk = manifest["chunk"]
+        ts = jax.tree.map(jnp.asarray, ts)
+        run.truncate(start_chunk)
+        log(f"resumed {run.path} at chunk {start_chunk}/{n_chunks}")
+    if losses is None:
+        actor, losses = T.pretrain(cfg, env, k_pre)
+        if not resume:
+            ts = jax.jit(fns.init)(k_init, actor)
+    phase["pretrain_dispatch_s"] = time.time() - t0
+    t0 = time.time()
+    chunk_fn = lowered.compile()  # ahead of time: the compile cost is reported, not hidden
+    phase["compile_s"] = time.time() - t0
+    t0 = time.time()
+    losses = np.asarray(losses)  # waits for the pre-training
+    if run.pretrain_loss() is None:
+        run.save_pretrain_loss(losses)
+        log(
+            f"pre-training: {len(losses)} epochs, MSE {losses[0]:.4f} -> {losses[-1]:.6f}"
+            if len(losses)
+            else "pre-training: 0 epochs"
+        )
+    ts = jax.block_until_ready(T.place(ts))
+    phase["pretrain_wait_s"] = time.time() - t0
+    ready_s = time.time() - t_launch
+    run.save_startup(
+        {"ready_s": ready_s, "train_chunk_compile_s": phase["trace_s"] + phase["compile_s"], **phase}
+    )
+    log(
+        f"ready: train chunk traced and compiled in {phase['trace_s'] + phase['compile_s']:.1f} s, "
+        f"{ready_s:.1f} s "
+        f"after the call ({', '.join(f'{k} {v:.1f}' for k, v in phase.items())})"
+    )
+
+    writer = _tensorboard(run)
+    episodes = run.episodes()
+    steps_per_chunk = cfg.train.num_envs * cfg.train.steps_per_chunk
+    bar = _progress_bar(progress, cfg.train.total_env_steps, start_chunk * steps_per_chunk)
+    first_step_s = None
+    chunk = start_chunk
+    try:
+        while chunk < n_chunks:
+            t0 = time.time()
+            ts, stats = chunk_fn(T.place(ts))
+            stats = jax.tree.map(np.asarray, stats)
+            chunk += 1
+            if first_step_s is None:
+                first_step_s = time.time() - t_launch
+            row = summarize(
+                stats, chunk, int(ts.env_steps) * cfg.train.num_envs, int(ts.updates), time.time() - t0
+            )
+            episodes.extend(finished_episodes(stats, chunk))
+            run.append_metrics(row)
+            if writer is not None:
+                for k, v in row.items():
+                    if isinstance(v, float) and np.isfinite(v):
+                        writer.add_scalar(k, v, row["env_steps"])
+            if bar is not None:
+                bar.set_postfix_str(
+                    f"reward {row['reward_mean']:+.3f} success {row['success_rate']:.2f} "
+                    f"q {row['q_mean']:+.2f} {row['env_steps_per_s']:.0f} steps/s",
+                    refresh=False,
+                )
+                bar.update(min(row["env_steps"], cfg.train.total_env_steps) - bar.n)
+            if os.environ.get(FAULT_ENV) == str(chunk):
+                os.kill(os.getpid(), signal.SIGKILL)
+            if chunk % cfg.train.checkpoint_every == 0 or chunk == n_chunks or stop.requested:
+                run.save_checkpoint(chunk, ts, cfg_dict, {"env_steps": row["env_steps"]})
+                run.save_episodes(episodes)
+            if stop.requested:
+                log(f"stop requested: saved checkpoint at chunk {chunk}; resume with --resume {run.path}")
+                return None
+    finally:
+        if bar is not None:
+            bar.close()
+        if writer is not None:
+            writer.close()
+
+    # Evaluation: the trained deterministic policy and the fixed PAPER_GROUND gait, one batched
+    # rollout for both (paired starts), the actor's weights as arguments.
+    t_eval = time.time()
+    ev, base = evaluation.evaluate(
+        cfg, [policy.actor(ts.ddpg.actor), policy.load("paper_ground")], cfg.train.eval_episodes, env=env
+    )
+    eval_s = time.time() - t_eval
+    result = eval_report(
+        cfg,
+        ev,
+        base,
+        {
+            "env_steps": int(ts.env_steps) * cfg.train.num_envs,
+            "updates": int(ts.updates),
+            "wall_time_s": time.time() - t_launch,
+            "time_to_first_chunk_s": first_step_s,
+            "ready_s": ready_s,
+            "eval_s": eval_s,
+        },
+    )
+    run.save_eval(result)
+    plots.save_training_figures(run.plots, losses, episodes, ev, base, cfg)
+    log(
+        f"eval: success_rate {result['success_rate']:.2f} "
+        f"(baseline PAPER_GROUND {result['baseline_success_rate']:.2f}) "
+        f"over {cfg.train.eval_episodes} episodes, upside down in {result['flipped_rate']:.2f} "
+        f"(baseline {result['baseline_flipped_rate']:.2f}); wrote {run.path}/eval.json"
+    )
+    return result
+
+
+def _progress_bar(enabled: bool, total: int, initial: int):
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        total=total,
+        initial=min(initial, total),
+        unit="env step",
+        unit_scale=True,
+        dynamic_ncols=True,
+        desc="train",
+        mininterval=1.0,
+    )
+
+
+def train_run(out, config: str = "smoke", overrides=(), progress: bool = False) -> pathlib.Path:
+    """Train `config` (a preset name) into `out` in this process and return the run directory;
+    a finished run already there (eval.json) is returned as is, a stopped one is resumed.
+    For notebooks: `analysis.train_run("../runs/notebook_smoke")` from notebooks/ lands in the
+    repository's runs/."""
+    out = pathlib.Path(out)
+    run = RunDir(out)
+    if run.eval() is not None:
+        return out
+    if run.latest_checkpoint() is not None:
+        train(None, out, resume=True, progress=progress)
+    else:
+        train(C.load_config(config, list(overrides)), out, progress=progress)
+    return out
