@@ -34,7 +34,8 @@ def leaf_names(tree) -> list[str]:
     return ["/".join(_key_name(k) for k in p) for p, _ in jax.tree_util.tree_flatten_with_path(tree)[0]]
 
 
-def _atomic_write(path: pathlib.Path, data: bytes) -> None:
+def atomic_write(path: pathlib.Path, data: bytes) -> None:
+    """Write `data` to a temporary name, fsync it and rename it over `path` (never half a file)."""
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
         f.write(data)
@@ -65,9 +66,9 @@ def save(directory, chunk: int, state, config: dict, meta: dict | None = None, k
         "meta": meta or {},
         "jax": jax.__version__,
     }
-    _atomic_write(d / f"{stem}.npz", blob)
-    _atomic_write(d / f"{stem}.json", json.dumps(manifest, indent=1).encode())
-    _atomic_write(d / "LATEST", stem.encode())
+    atomic_write(d / f"{stem}.npz", blob)
+    atomic_write(d / f"{stem}.json", json.dumps(manifest, indent=1).encode())
+    atomic_write(d / "LATEST", stem.encode())
     for old in sorted(d.glob("ckpt_*.npz"))[:-keep]:  # only after LATEST points at the new one
         old.unlink(missing_ok=True)
         old.with_suffix(".json").unlink(missing_ok=True)

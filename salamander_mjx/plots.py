@@ -17,6 +17,16 @@ def _plt():
     return plt
 
 
+def _labelled(fig, ax, xlabel: str, ylabel: str, title: str):
+    """Axis labels, title, a small legend and a tight layout; returns the figure."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
 def cpg_traces(t, sp, title: str = "CPG setpoints"):
     """Body joint setpoints [rad] (6) and limb setpoints (unwrapped, mod 2 pi) against time [s]."""
     plt = _plt()
@@ -351,12 +361,9 @@ def open_loop_course(labels, r: dict, cfg):
         mud = r["terrain"][i].astype(bool)
         ax.plot(r["time"][mud], r["xy"][i, mud, 1], "o", ms=2, color="saddlebrown")
     ax.axhline(cfg.terrain.mud_start, color="saddlebrown", ls=":", label="mud starts")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("y of girdle midpoint [m]")
-    ax.set_title("fixed gaits on the course (brown dots: in mud)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+    return _labelled(
+        fig, ax, "time [s]", "y of girdle midpoint [m]", "fixed gaits on the course (brown dots: in mud)"
+    )
 
 
 def drive_scan(drives, speed_ground, speed_mud, cfg):
@@ -377,12 +384,7 @@ def drive_scan(drives, speed_ground, speed_mud, cfg):
         cpg.PAPER_MUD[drive], color="gray", ls=":", lw=0.8, label=f"Table 1 mud d = {cpg.PAPER_MUD[drive]:g}"
     )
     ax.axvline(cfg.cpg.limb_d_high, color="r", ls="-.", lw=0.8, label="limb saturation")
-    ax.set_xlabel("drive d (other parameters PAPER_GROUND)")
-    ax.set_ylabel("forward speed [m/s]")
-    ax.set_title("drive scan")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+    return _labelled(fig, ax, "drive d (other parameters PAPER_GROUND)", "forward speed [m/s]", "drive scan")
 
 
 def success_bars(labels, rates, colors, n_episodes: int, title: str):

@@ -18,7 +18,6 @@ crash or SIGTERM never leaves a half-written file in place of a good one.
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 
 import numpy as np
@@ -31,12 +30,7 @@ ACTOR_PREFIX = "ddpg/actor"
 
 
 def _atomic_text(path: pathlib.Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    checkpoint.atomic_write(path, text.encode())
 
 
 def _json_safe(x):

@@ -226,19 +226,42 @@ def test_observation_schema_reads_terrain_and_girdle(small_env, batched_reset):
 
 
 def test_outcome_is_set_once_by_the_env(small_env, batched_step, batched_reset):
-    """info["outcome"]: running while an episode goes on; reached when the girdle is past the
-    target line; time_limit (with truncation) at the time limit; each on the step that sets done.
+    """info["outcome"]: running while an episode goes on; reached on the step the girdle crosses
+    the target line; time_limit (with truncation) at the time limit; done on that step.
     (bad_state: the NaN tests below.)"""
     a = _actions()
     s1 = batched_step(_reset(small_env, batched_reset), a)
     np.testing.assert_array_equal(np.asarray(s1.info["outcome"]), [sm.env.RUNNING] * N)
     assert np.all(np.asarray(s1.done) == 0.0)
-    for name, over in (("reached", "task.target_distance=0.1"), ("time_limit", "task.episode_length_s=0.02")):
-        e = sm.make_env(sm.load_config("default", ["sim.ctrl_dt=0.02", "task.reset_phase_noise=0", over]))
-        out = jax.jit(jax.vmap(e.step))(jax.vmap(e.reset)(jax.random.split(jax.random.PRNGKey(0), N)), a)
-        np.testing.assert_array_equal(np.asarray(out.info["outcome"]), [sm.env.OUTCOMES.index(name)] * N)
-        assert np.all(np.asarray(out.done) == 1.0)
-        assert np.all((np.asarray(out.info["truncation"]) > 0) == (name == "time_limit"))
+    e = sm.make_env(
+        sm.load_config(
+            "default", ["sim.ctrl_dt=0.1", "task.reset_phase_noise=0", "task.episode_length_s=0.1"]
+        )
+    )
+    out = jax.jit(jax.vmap(e.step))(jax.vmap(e.reset)(jax.random.split(jax.random.PRNGKey(0), N)), a)
+    np.testing.assert_array_equal(np.asarray(out.info["outcome"]), [sm.env.TIME_LIMIT] * N)
+    assert np.all(np.asarray(out.done) == 1.0) and np.all(np.asarray(out.info["truncation"]) == 1.0)
+    # PAPER_GROUND on firm ground walks past a target 0.1 m ahead within a few seconds.
+    e = sm.make_env(
+        sm.load_config(
+            "default",
+            [
+                "task.target_distance=0.1",
+                "task.reset_phase_noise=0",
+                "sim.ctrl_dt=0.1",
+                "terrain.mud_start=100",
+                "terrain.mud_end=200",
+            ],
+        )
+    )
+    step = jax.jit(e.step)
+    s = e.reset(jax.random.PRNGKey(0))
+    for _ in range(100):
+        s = step(s, a[0])
+        if float(s.done):
+            break
+    assert int(s.info["outcome"]) == sm.env.REACHED and float(sm.env.girdle_y(s.obs)) >= 0.1
+    assert float(s.info["truncation"]) == 0.0
 
 
 def test_reset_done_restarts_finished_envs_only(small_env, batched_step, batched_reset):

@@ -52,13 +52,23 @@ def test_evaluation_is_reproducible():
 
 
 def test_reached_outcome_and_time_to_target():
-    """A target line just ahead: every episode reaches it on its first step."""
+    """A target line 0.1 m ahead on firm ground: every episode reaches it; its time to target is
+    the end of the first step whose girdle y is past the line (from the trace)."""
     cfg = sm.load_config(
-        "default", ["sim.ctrl_dt=0.02", "task.episode_length_s=0.3", "task.target_distance=0.1"]
+        "default",
+        [
+            "sim.ctrl_dt=0.1",
+            "task.episode_length_s=10",
+            "task.target_distance=0.1",
+            "terrain.mud_start=100",
+            "terrain.mud_end=200",
+        ],
     )
     ev = sm.evaluate(cfg, policy.load("paper_ground"), 2)
     assert ev["success_rate"] == 1.0 and ev["outcome"]["reached"] == 1.0
-    np.testing.assert_allclose(ev["time_to_target"], [0.02, 0.02], rtol=1e-6)
+    y = ev["trace"]["xy"][:, :, 1]
+    first = np.array([np.argmax(y[:, i] >= 0.1) for i in range(2)])
+    np.testing.assert_allclose(ev["time_to_target"], (first + 1) * 0.1, rtol=1e-6)
     assert sm.evaluation.binomial_se(0.5, 64) == pytest.approx(0.0625)
 
 
