@@ -59,9 +59,9 @@ def test_policy_with_constant_output_equals_fixed_gait(small_cfg, grid_df):
     """An actor whose last layer is zero and whose bias decodes to PAPER_GROUND is that fixed gait."""
     import jax
 
-    actor = networks.actor_init(jax.random.PRNGKey(1))
+    actor = networks.actor_init(jax.random.PRNGKey(1), 7, 26)
     a = np.asarray(cpg.to_action(cpg.PAPER_GROUND), np.float64)
-    z = np.where(networks.TANH_HEADS, np.arctanh(a), np.log((1 + a) / (1 - a)))  # inverse of the heads
+    z = np.where(sm.env.ACTION_SPEC.tanh_heads, np.arctanh(a), np.log((1 + a) / (1 - a)))  # inverse of the heads
     actor[-1] = {"w": np.zeros_like(actor[-1]["w"]), "b": z.astype(np.float32)}
     df = sm.sweep(small_cfg, actor, DUR, mud_friction=[0.2, 0.9], mud_start=[-1.0, 5.0])
     np.testing.assert_allclose(df["progress"], grid_df["progress"], atol=1e-4)
@@ -155,7 +155,7 @@ def test_cli_bad_grid_exits_2(tmp_path):
 
 
 def test_terrain_switch_uses_each_gait_on_its_terrain(small_cfg, grid_df):
-    same = sm.controller.by_terrain(cpg.PAPER_GROUND, cpg.PAPER_GROUND)
+    same = sm.policy.by_terrain(cpg.PAPER_GROUND, cpg.PAPER_GROUND)
     df = sm.sweep(small_cfg, same, DUR, mud_friction=[0.2, 0.9], mud_start=[-1.0, 5.0])
     np.testing.assert_array_equal(df["progress"], grid_df["progress"])
     sw = sm.sweep(small_cfg, "paper_switch", DUR, mud_friction=[0.2], mud_start=[-1.0, 5.0])
