@@ -61,7 +61,8 @@ def test_policy_with_constant_output_equals_fixed_gait(small_cfg, grid_df):
 
     actor = networks.actor_init(jax.random.PRNGKey(1), 7, 26)
     a = np.asarray(cpg.to_action(cpg.PAPER_GROUND), np.float64)
-    z = np.where(sm.env.ACTION_SPEC.tanh_heads, np.arctanh(a), np.log((1 + a) / (1 - a)))  # inverse of the heads
+    # the inverse of the output heads:
+    z = np.where(sm.env.ACTION_SPEC.tanh_heads, np.arctanh(a), np.log((1 + a) / (1 - a)))
     actor[-1] = {"w": np.zeros_like(actor[-1]["w"]), "b": z.astype(np.float32)}
     df = sm.sweep(small_cfg, actor, DUR, mud_friction=[0.2, 0.9], mud_start=[-1.0, 5.0])
     np.testing.assert_allclose(df["progress"], grid_df["progress"], atol=1e-4)
