@@ -30,50 +30,31 @@ def _f(default, doc: str, lo=None, hi=None, lo_open=False, hi_open=False, choice
     )
 
 
+# fmt: off
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
     """Physics timing and MJX solver settings (static: changing them recompiles)."""
 
-    sim_dt: float = _f(
-        0.005,
-        "physics timestep [s]; 5 ms keeps the PD servos and soft mud contact stable with 2 solver iterations",
-        1e-4,
-        0.05,
-    )
-    ctrl_dt: float = _f(
-        1.0,
-        "control interval: one env step, one action [s]; a multiple of sim_dt. 1 s is about "
-        "one gait cycle, so each action's reward shows its gait (0.1 s steps learned nothing: "
-        "docs/learning.md)",
-        1e-3,
-        5.0,
-    )
-    solver: str = _f(
-        "newton",
-        "MuJoCo constraint solver; newton converges in the 2 iterations we can afford",
-        choices=("newton", "cg"),
-    )
-    iterations: int = _f(
-        2,
-        "constraint solver iterations (1 is needed for jax.grad; 1 is unstable for this robot in C MuJoCo)",
-        1,
-        100,
-    )
-    ls_iterations: int = _f(
-        4, "solver line-search iterations (fewer did not change the gait, more cost time)", 1, 100
-    )
-    integrator: str = _f(
-        "implicitfast",
-        "MuJoCo integrator; implicitfast integrates the joint damping implicitly "
-        "(stable at large mud damping)",
-        choices=("implicitfast", "euler"),
-    )
-    cone: str = _f(
-        "elliptic",
-        "friction cone; elliptic is stable at few solver iterations here, pyramidal "
-        "is needed for jax.grad (elliptic gives NaN gradients at zero slip)",
-        choices=("elliptic", "pyramidal"),
-    )
+    sim_dt: float = _f(0.005,
+                       "physics timestep [s]; 5 ms keeps the PD servos and soft mud contact stable with 2 "
+                       "solver iterations", 1e-4, 0.05)
+    ctrl_dt: float = _f(1.0, "control interval: one env step, one action [s]; a multiple of sim_dt. 1 s is "
+                        "about "
+                        "one gait cycle, so each action's reward shows its gait (0.1 s steps learned "
+                        "nothing: docs/learning.md)", 1e-3, 5.0)
+    solver: str = _f("newton", "MuJoCo constraint solver; newton converges in the 2 iterations we can afford",
+                     choices=("newton", "cg"))
+    iterations: int = _f(2, "constraint solver iterations (1 is needed for jax.grad; 1 is unstable for this "
+                         "robot in C MuJoCo)", 1, 100)
+    ls_iterations: int = _f(4,
+                            "solver line-search iterations (fewer did not change the gait, more cost time)",
+                            1, 100)
+    integrator: str = _f("implicitfast",
+                         "MuJoCo integrator; implicitfast integrates the joint damping implicitly "
+                         "(stable at large mud damping)", choices=("implicitfast", "euler"))
+    cone: str = _f("elliptic", "friction cone; elliptic is stable at few solver iterations here, pyramidal "
+                   "is needed for jax.grad (elliptic gives NaN gradients at zero slip)",
+                   choices=("elliptic", "pyramidal"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,9 +72,9 @@ class RobotConfig:
     limb_kv: float = _f(0.3, "limb joint servo damping [N m s / rad]", 0.0, 1e3)
     limb_torque: float = _f(6.0, "limb joint torque limit [N m]", 0.0, 1e4, lo_open=True)
     armature: float = _f(0.002, "body joint armature (reflected rotor inertia) [kg m^2]", 0.0, 10.0)
-    limb_armature: float = _f(
-        0.02, "limb joint armature (reflected inertia of the geared limb servo) [kg m^2]", 0.0, 10.0
-    )
+    limb_armature: float = _f(0.02,
+                              "limb joint armature (reflected inertia of the geared limb servo) [kg m^2]",
+                              0.0, 10.0)
     joint_damping: float = _f(0.05, "passive joint damping [N m s / rad]", 0.0, 100.0)
 
 
@@ -104,23 +85,16 @@ class CPGConfig:
     body_d_low: float = _f(1.0, "body oscillators silent below this drive (Ijspeert 2007)", 0.0, 10.0)
     body_d_high: float = _f(5.0, "body oscillators silent above this drive (Ijspeert 2007)", 0.0, 10.0)
     limb_d_low: float = _f(1.0, "limb oscillators silent below this drive (Ijspeert 2007)", 0.0, 10.0)
-    limb_d_high: float = _f(
-        3.5,
-        "limb oscillators silent above this drive (Ijspeert: 3; raised because Table 1 walks at 3.01)",
-        0.0,
-        10.0,
-    )
-    saturation: str = _f(
-        "smooth",
-        "gate rule outside [d_low, d_high]: smooth sigmoid (differentiable) or hard step",
-        choices=("smooth", "hard"),
-    )
+    limb_d_high: float = _f(3.5,
+                            "limb oscillators silent above this drive (Ijspeert: 3; raised because Table 1 "
+                            "walks at 3.01)", 0.0, 10.0)
+    saturation: str = _f("smooth",
+                         "gate rule outside [d_low, d_high]: smooth sigmoid (differentiable) or hard step",
+                         choices=("smooth", "hard"))
     gate_width: float = _f(0.02, "width of the smooth saturation gate [drive units]", 0.0, 1.0, lo_open=True)
-    integrator: str = _f(
-        "rk4",
-        "ODE integrator, one step per physics substep (rk4 matches a 0.1 ms reference)",
-        choices=("rk4", "euler"),
-    )
+    integrator: str = _f("rk4",
+                         "ODE integrator, one step per physics substep (rk4 matches a 0.1 ms reference)",
+                         choices=("rk4", "euler"))
     limb_gain: float = _f(1.0, "g of eq. (8): limb setpoint = g * theta", 0.0, 10.0, lo_open=True)
 
 
@@ -128,86 +102,64 @@ class CPGConfig:
 class TerrainConfig:
     """Firm ground, then mud along +y (docs/terrain.md). Every field may differ per env."""
 
-    mud_start: float = _f(
-        2.0,
-        "distance from the start line where mud begins [m] (negative: start in mud); the paper's course",
-        -1000.0,
-        1000.0,
-    )
-    mud_end: float = _f(
-        6.0, "distance from the start line where mud ends [m] (past the target)", -1000.0, 1000.0
-    )
-    transition_width: float = _f(
-        0.1, "length scale of the smooth ground-to-mud blend [m]", 0.0, 5.0, lo_open=True
-    )
+    mud_start: float = _f(2.0,
+                          "distance from the start line where mud begins [m] (negative: start in mud); the "
+                          "paper's course", -1000.0, 1000.0)
+    mud_end: float = _f(6.0,
+                        "distance from the start line where mud ends [m] (past the target)", -1000.0, 1000.0)
+    transition_width: float = _f(0.1,
+                                 "length scale of the smooth ground-to-mud blend [m]", 0.0, 5.0, lo_open=True)
     ground_friction: float = _f(1.0, "Coulomb friction coefficient on firm ground [-]", 0.0, 5.0)
     mud_friction: float = _f(0.3, "Coulomb friction coefficient in mud [-]", 0.0, 5.0)
-    ground_stiffness: float = _f(
-        2.0e4, "contact stiffness on firm ground (MuJoCo direct solref) [1/s^2]", 1.0, 1e7
-    )
+    ground_stiffness: float = _f(2.0e4,
+                                 "contact stiffness on firm ground (MuJoCo direct solref) [1/s^2]", 1.0, 1e7)
     ground_damping: float = _f(300.0, "contact damping on firm ground (direct solref) [1/s]", 0.0, 1e5)
-    mud_stiffness: float = _f(
-        30.0, "contact stiffness in mud: lower = deeper, load-dependent sinkage [1/s^2]", 1.0, 1e7
-    )
+    mud_stiffness: float = _f(30.0,
+                              "contact stiffness in mud: lower = deeper, load-dependent sinkage [1/s^2]",
+                              1.0, 1e7)
     mud_damping: float = _f(15.0, "contact damping in mud (direct solref) [1/s]", 0.0, 1e5)
-    mud_limb_damping: float = _f(
-        10.0,
-        "resistance of mud to a limb sweeping through it, as joint damping (implicit) [N m s / rad]",
-        0.0,
-        1e3,
-    )
+    mud_limb_damping: float = _f(10.0, "resistance of mud to a limb sweeping through it, as joint damping "
+                                 "(implicit) [N m s / rad]", 0.0, 1e3)
     mud_drag_normal: float = _f(80.0, "mud resistance across a body link (and vertical) [N s / m]", 0.0, 1e3)
     mud_drag_tangential: float = _f(25.0, "mud resistance along a body link [N s / m]", 0.0, 1e3)
     mud_drag_foot: float = _f(5.0, "isotropic mud resistance on each foot [N s / m]", 0.0, 1e3)
-    mud_depth: float = _f(
-        0.04, "depth of the mud layer: parts lower than this feel drag [m]", 0.0, 1.0, lo_open=True
-    )
+    mud_depth: float = _f(0.04,
+                          "depth of the mud layer: parts lower than this feel drag [m]",
+                          0.0, 1.0, lo_open=True)
 
 
 @dataclasses.dataclass(frozen=True)
 class TaskConfig:
     """Course, target and episode end conditions (Sect. 3.3, 4)."""
 
-    target_distance: float = _f(
-        4.0, "target on +y this far from the start line [m] (the paper's 4 m)", 0.1, 1000.0
-    )
-    course_half_width: float = _f(
-        2.5,
-        "episode ends if |x| of the girdle midpoint exceeds this [m] (the paper has "
-        "no side limit; 2.5 m keeps a 35 deg heading error on a 4 m course)",
-        0.1,
-        100.0,
-    )
-    behind_limit: float = _f(
-        1.0, "episode ends if the robot goes this far behind the start line [m]", 0.0, 100.0
-    )
-    reward: str = _f(
-        "progress",
-        "per-step reward [m/s]. progress: (dy - d|x|) / dt, forward speed minus the rate "
-        "of moving away from the centre line (its sum telescopes to y - |x|, so sway within a gait "
-        "cycle cancels; eq11 charges it at every step and learned less); eq11: V cos(delta) - "
-        "V |sin(delta)| of the girdle velocity over the control step (the paper's eq. 11)",
-        choices=("progress", "eq11"),
-    )
+    target_distance: float = _f(4.0,
+                                "target on +y this far from the start line [m] (the paper's 4 m)",
+                                0.1, 1000.0)
+    course_half_width: float = _f(2.5,
+                                  "episode ends if |x| of the girdle midpoint exceeds this [m] (the paper "
+                                  "has no side limit; 2.5 m keeps a 35 deg heading error on a 4 m course)",
+                                  0.1, 100.0)
+    behind_limit: float = _f(1.0,
+                             "episode ends if the robot goes this far behind the start line [m]", 0.0, 100.0)
+    reward: str = _f("progress",
+                     "per-step reward [m/s]. progress: (dy - d|x|) / dt, forward speed minus the rate "
+                     "of moving away from the centre line (its sum telescopes to y - |x|, so sway within a "
+                     "gait "
+                     "cycle cancels; eq11 charges it at every step and learned less); eq11: V cos(delta) - "
+                     "V |sin(delta)| of the girdle velocity over the control step (the paper's eq. 11)",
+                     choices=("progress", "eq11"))
     episode_length_s: float = _f(60.0, "time limit of an episode (truncation, not termination) [s]", 0.1, 1e5)
-    reset_phase_noise: float = _f(
-        3.1416,
-        "each oscillator's initial phase is shifted by U(-this, this) at every "
-        "reset, drawn from the env's key (pi: uniform, every episode differs; 0: one "
-        "deterministic start) [rad]",
-        0.0,
-        3.1416,
-    )
-    max_speed: float = _f(
-        50.0, "any |qvel| above this, in any substep, counts as an exploding state [rad/s or m/s]", 1.0, 1e6
-    )
-    max_girdle_speed: float = _f(
-        3.0,
-        "a girdle-midpoint displacement faster than this over one control step counts "
-        "as an exploding state (the robot walks at < 0.5 m/s) [m/s]",
-        0.01,
-        1e6,
-    )
+    reset_phase_noise: float = _f(3.1416,
+                                  "each oscillator's initial phase is shifted by U(-this, this) at every "
+                                  "reset, drawn from the env's key (pi: uniform, every episode differs; 0: "
+                                  "one deterministic start) [rad]", 0.0, 3.1416)
+    max_speed: float = _f(50.0,
+                          "any |qvel| above this, in any substep, counts as an exploding state "
+                          "[rad/s or m/s]",
+                          1.0, 1e6)
+    max_girdle_speed: float = _f(3.0, "a girdle-midpoint displacement faster than this over one control step "
+                                 "counts as an exploding state (the robot walks at < 0.5 m/s) [m/s]", 0.01,
+                                 1e6)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,73 +169,36 @@ class DDPGConfig:
 
     actor_lr: float = _f(1e-4, "actor Adam learning rate (paper)", 0.0, 1.0, lo_open=True)
     critic_lr: float = _f(1e-3, "critic Adam learning rate (paper)", 0.0, 1.0, lo_open=True)
-    gamma: float = _f(
-        0.9,
-        "discount factor per control step: a 10 s horizon at 1 s steps (paper: 0.99 at its shorter steps)",
-        0.0,
-        1.0,
-        hi_open=True,
-    )
-    tau: float = _f(
-        5e-3,
-        "soft target update rate (paper: 1e-3; 5e-3 lets the targets follow 256 updates per step)",
-        0.0,
-        1.0,
-        lo_open=True,
-    )
-    batch_size: int = _f(
-        256, "minibatch size per gradient update (paper: 64; 256 uses the 2 cores better)", 1, 1 << 20
-    )
+    gamma: float = _f(0.9,
+                      "discount factor per control step: a 10 s horizon at 1 s steps (paper: 0.99 at its "
+                      "shorter steps)", 0.0, 1.0, hi_open=True)
+    tau: float = _f(5e-3,
+                    "soft target update rate (paper: 1e-3; 5e-3 lets the targets follow 256 updates per "
+                    "step)", 0.0, 1.0, lo_open=True)
+    batch_size: int = _f(256,
+                         "minibatch size per gradient update (paper: 64; 256 uses the 2 cores better)",
+                         1, 1 << 20)
     replay_capacity: int = _f(1_000_000, "replay buffer capacity [transitions] (paper)", 1, 1 << 30)
-    updates_per_step: int = _f(
-        256,
-        "gradient updates per batched env step: the critic is update-limited (success 0.64 vs 0.30 at 128)",
-        0,
-        1024,
-    )
-    warmup_steps: int = _f(
-        5,
-        "batched env steps collected before the first update (fills the replay with "
-        "5 x num_envs transitions)",
-        0,
-        1 << 30,
-    )
-    anchor_weight: float = _f(
-        0.25,
-        "weight of the actor's pull towards its pre-trained outputs, lambda * sum_i "
-        "(mu_i - mu0_i)^2 (0: plain DDPG; keeps the 25 parameters the critic knows little "
-        "about from drifting)",
-        0.0,
-        1e3,
-    )
-    critics: int = _f(
-        2,
-        "critics: 1 (DDPG) or 2 (a pair; TD targets use the smaller target Q, clipped "
-        "double-Q as in TD3: 0.30 vs 0.23 success)",
-        choices=(1, 2),
-    )
-    critic_warmup_updates: int = _f(
-        2560,
-        "gradient updates that train only the critic; the actor keeps its "
-        "pre-trained weights until then (the first 10 env steps at the default)",
-        0,
-        1 << 30,
-    )
+    updates_per_step: int = _f(256, "gradient updates per batched env step: the critic is update-limited "
+                               "(success 0.64 vs 0.30 at 128)", 0, 1024)
+    warmup_steps: int = _f(5, "batched env steps collected before the first update (fills the replay with "
+                           "5 x num_envs transitions)", 0, 1 << 30)
+    anchor_weight: float = _f(0.25,
+                              "weight of the actor's pull towards its pre-trained outputs, lambda * sum_i "
+                              "(mu_i - mu0_i)^2 (0: plain DDPG; keeps the 25 parameters the critic knows "
+                              "little about from drifting)", 0.0, 1e3)
+    critics: int = _f(2, "critics: 1 (DDPG) or 2 (a pair; TD targets use the smaller target Q, clipped "
+                      "double-Q as in TD3: 0.30 vs 0.23 success)", choices=(1, 2))
+    critic_warmup_updates: int = _f(2560, "gradient updates that train only the critic; the actor keeps its "
+                                    "pre-trained weights until then (the first 10 env steps at the default)",
+                                    0, 1 << 30)
     noise_mu: float = _f(0.0, "OU noise mean on the drive (eq. 12; paper 0.3) [drive units]", -10.0, 10.0)
-    noise_beta: float = _f(
-        0.02,
-        "OU mean-reversion rate on the drive (paper 0.5; 0.02 holds a gait ~50 s, long "
-        "enough for its 1 s reward to show it) [1/s]",
-        0.0,
-        100.0,
-    )
+    noise_beta: float = _f(0.02,
+                           "OU mean-reversion rate on the drive (paper 0.5; 0.02 holds a gait ~50 s, long "
+                           "enough for its 1 s reward to show it) [1/s]", 0.0, 100.0)
     noise_sigma: float = _f(0.1, "OU volatility on the drive (paper) [drive units / sqrt(s)]", 0.0, 10.0)
-    noise_sigma_other: float = _f(
-        0.02,
-        "OU volatility on the other 25 normalized actions (paper: 0, no exploration there) [1 / sqrt(s)]",
-        0.0,
-        10.0,
-    )
+    noise_sigma_other: float = _f(0.02, "OU volatility on the other 25 normalized actions (paper: 0, no "
+                                  "exploration there) [1 / sqrt(s)]", 0.0, 10.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -291,16 +206,11 @@ class TrainConfig:
     """Training-loop sizes (static: they change shapes) and schedule."""
 
     num_envs: int = _f(1024, "parallel salamanders (a multiple of the device count)", 1, 1 << 20)
-    total_env_steps: int = _f(
-        81_920, "env steps summed over all envs (80 batched steps of 1 s at the default)", 1, 1 << 40
-    )
-    steps_per_chunk: int = _f(
-        1,
-        "batched env steps per jitted training chunk: the progress bar, the log and a "
-        "SIGTERM see the run once per chunk (~12 s at the default)",
-        1,
-        100_000,
-    )
+    total_env_steps: int = _f(81_920,
+                              "env steps summed over all envs (80 batched steps of 1 s at the default)",
+                              1, 1 << 40)
+    steps_per_chunk: int = _f(1, "batched env steps per jitted training chunk: the progress bar, the log and "
+                              "a SIGTERM see the run once per chunk (~12 s at the default)", 1, 100_000)
     checkpoint_every: int = _f(20, "chunks between checkpoints (and at the end and on SIGTERM)", 1, 1 << 30)
     pretrain_samples: int = _f(2000, "supervised pre-training states (Sect. 3.1)", 1, 1 << 24)
     pretrain_epochs: int = _f(100, "supervised pre-training epochs (MSE reaches ~1e-5)", 0, 100_000)
@@ -327,6 +237,7 @@ class Config:
     def n_substeps(self) -> int:
         """Physics substeps per control step, round(ctrl_dt / sim_dt)."""
         return int(round(self.sim.ctrl_dt / self.sim.sim_dt))
+# fmt: on
 
 
 def _allowed(meta: dict, ftype) -> str:

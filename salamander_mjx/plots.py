@@ -439,3 +439,15 @@ def outcome_bars(labels, outcomes: list[dict], flipped, n_episodes: int, title: 
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     return fig
+
+
+def sweep_compare(dfs: dict, g: str, value: str = "mean_speed_mud"):
+    """`value` against grid parameter `g` for several sweeps ({label: sweep DataFrame}), e.g. the
+    Table 1 gaits side by side."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, df in dfs.items():
+        m = df.groupby(g)[value].mean()
+        ax.plot(m.index, m.values, "o-", label=name)
+    ax.axhline(0, color="k", lw=0.5)
+    return _labelled(fig, ax, g, value.replace("_", " "), f"{value} against {g}")
