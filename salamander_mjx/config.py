@@ -210,7 +210,8 @@ class TrainConfig:
                               "env steps summed over all envs (80 batched steps of 1 s at the default)",
                               1, 1 << 40)
     steps_per_chunk: int = _f(1, "batched env steps per jitted training chunk: the progress bar, the log and "
-                              "a SIGTERM see the run once per chunk (~12 s at the default)", 1, 100_000)
+                              "a SIGTERM see the run once per chunk (10-20 s at the default; the bar's clock "
+                              "redraws every 5 s)", 1, 100_000)
     checkpoint_every: int = _f(20, "chunks between checkpoints (and at the end and on SIGTERM)", 1, 1 << 30)
     pretrain_samples: int = _f(2000, "supervised pre-training states (Sect. 3.1)", 1, 1 << 24)
     pretrain_epochs: int = _f(100, "supervised pre-training epochs (MSE reaches ~1e-5)", 0, 100_000)

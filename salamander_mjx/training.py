@@ -285,12 +285,11 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
                     if isinstance(v, float) and np.isfinite(v):
                         writer.add_scalar(k, v, row["env_steps"])
             if bar is not None:
-                bar.set_postfix_str(
+                bar.update(
+                    row["env_steps"],
                     f"reward {row['reward_mean']:+.3f} success {row['success_rate']:.2f} "
                     f"q {row['q_mean']:+.2f} {row['env_steps_per_s']:.0f} steps/s",
-                    refresh=False,
                 )
-                bar.update(min(row["env_steps"], cfg.train.total_env_steps) - bar.n)
             if os.environ.get(FAULT_ENV) == str(chunk):
                 os.kill(os.getpid(), signal.SIGKILL)
             if chunk % cfg.train.checkpoint_every == 0 or chunk == n_chunks or stop.requested:
@@ -336,20 +335,44 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
     return result
 
 
-def _progress_bar(enabled: bool, total: int, initial: int):
-    if not enabled:
-        return None
-    from tqdm.auto import tqdm
+class _Bar:
+    """A tqdm bar over env steps whose clock (elapsed time, rate, ETA) is redrawn every
+    `tick_s` seconds by a daemon thread while a chunk runs (XLA releases the GIL), so the display
+    never goes stale for a whole chunk; the figures change once per chunk."""
 
-    return tqdm(
-        total=total,
-        initial=min(initial, total),
-        unit="env step",
-        unit_scale=True,
-        dynamic_ncols=True,
-        desc="train",
-        mininterval=1.0,
-    )
+    def __init__(self, total: int, initial: int, tick_s: float = 5.0, file=None):
+        from tqdm.auto import tqdm
+
+        self.tqdm = tqdm(
+            total=total,
+            initial=min(initial, total),
+            unit="env step",
+            unit_scale=True,
+            dynamic_ncols=True,
+            desc="train",
+            mininterval=1.0,
+            file=file,
+        )
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._tick, args=(tick_s,), daemon=True)
+        self._thread.start()
+
+    def _tick(self, tick_s: float):
+        while not self._stop.wait(tick_s):
+            self.tqdm.refresh()
+
+    def update(self, env_steps: int, postfix: str):
+        self.tqdm.set_postfix_str(postfix, refresh=False)
+        self.tqdm.update(min(env_steps, self.tqdm.total) - self.tqdm.n)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join()
+        self.tqdm.close()
+
+
+def _progress_bar(enabled: bool, total: int, initial: int):
+    return _Bar(total, initial) if enabled else None
 
 
 def train_run(out, config: str = "smoke", overrides=(), progress: bool = False) -> pathlib.Path:

@@ -209,3 +209,19 @@ def test_library_modules_do_not_shell_out_or_import_the_commands():
 def test_train_command_is_argument_parsing_plus_the_library_call():
     lines = (ROOT / "experiments" / "train.py").read_text().splitlines()
     assert len(lines) < 80
+
+
+def test_progress_bar_clock_redraws_while_a_chunk_runs():
+    """The bar's clock is redrawn by its thread every tick while the main thread waits."""
+    import io
+    import time
+
+    from salamander_mjx import training
+
+    buf = io.StringIO()
+    bar = training._Bar(100, 0, tick_s=0.05, file=buf)
+    time.sleep(0.5)
+    bar.update(10, "reward +0.100")
+    bar.close()
+    out = buf.getvalue()
+    assert out.count("\r") >= 4 and "reward +0.100" in out
