@@ -113,8 +113,9 @@ def run(
     Returns:
       `Result` of numpy arrays, batch axes unpadded (k n envs, block by block).
     """
-    blocks = len(policies) if isinstance(policies, (tuple, list)) else 1
-    policies = tuple(policies) if blocks > 1 or isinstance(policies, (tuple, list)) else policies
+    if isinstance(policies, (tuple, list)):
+        policies = tuple(policies)
+    blocks = len(policies) if isinstance(policies, tuple) else 1
     sizes = {x.shape[0] for x in (keys, *jax.tree.leaves(terrain_params)) if x is not None}
     if len(sizes) > 1:
         raise ValueError(f"rollout: keys and terrain_params disagree on the number of envs: {sorted(sizes)}")
