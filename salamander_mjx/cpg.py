@@ -10,7 +10,9 @@ Sign convention of the phase biases. Table 1 gives one (w, phi) per coupling kin
 from sender s to receiver i with bias phi contributes r_s w sin(theta_s - theta_i + phi) to
 theta_dot_i, i.e. phi_is = -phi in eq. (6): at lock theta_i = theta_s + phi, the receiver is ahead
 of the sender by phi. With the downwards bias -0.783 each caudal oscillator lags its rostral
-neighbour by 0.783 rad, so the wave travels head to tail (tested in tests/test_cpg.py).
+neighbour by 0.783 rad, so the wave travels head to tail (tested in tests/test_cpg.py). Pairs
+coupled both ways carry +phi one way and -phi the other (`_connections`), so every locked phase
+difference equals its bias and the coupling leaves the frequency at 2 pi nu.
 
 Drive: nu = gate(d) (c_v1 d + c_v0), R = gate(d) (c_R1 d + c_R0) with separate (c_1, c_0) and
 saturation thresholds for body and limb oscillators; gate is 1 inside [d_low, d_high] and 0
@@ -169,30 +171,44 @@ DOWN, UP, CONTRA, LIMB_TO_BODY, WITHIN_LIMB = range(5)
 
 
 def _connections() -> np.ndarray:
-    """(sender, receiver, kind) rows of the coupling graph."""
+    """(sender, receiver, kind, sign) rows of the coupling graph.
+
+    sign is the sign of the kind's phase bias on this connection: a pair coupled both ways
+    (contralateral body pairs, within-limb pairs) carries +phi one way and -phi the other
+    (phi_ji = -phi_ij, Ijspeert 2007), so the locked phase difference equals the bias and the
+    coupling does not shift the common frequency. (The same bias both ways is frustrated unless
+    phi is 0 or pi: with Table 1's mud bias 2.76 it slows each limb by 2 w R sin(2.76) = 3.5 rad/s,
+    more than its own 2 pi nu = 3.0 rad/s, and the limbs turned backwards.) The body's
+    downwards/upwards pair is already antisymmetric through its two Table 1 biases.
+    """
     rows = []
     for side in (0, 8):
         for k in range(7):
-            rows.append((side + k, side + k + 1, DOWN))
-            rows.append((side + k + 1, side + k, UP))
-    for k in range(8):
-        rows.append((k, k + 8, CONTRA))
-        rows.append((k + 8, k, CONTRA))
+            rows.append((side + k, side + k + 1, DOWN, 1))
+            rows.append((side + k + 1, side + k, UP, 1))
+    for k in range(8):  # left -> right +phi (the right side ahead by phi), right -> left -phi
+        rows.append((k, k + 8, CONTRA, 1))
+        rows.append((k + 8, k, CONTRA, -1))
     # limb -> body, one way: fore limbs to the front half, hind limbs to the rear half, own side.
     limb_targets = {16: range(0, 4), 17: range(8, 12), 18: range(4, 8), 19: range(12, 16)}
     for limb, targets in limb_targets.items():
-        rows += [(limb, b, LIMB_TO_BODY) for b in targets]
-    # within limbs: left-right (LF-RF, LH-RH) and fore-hind (LF-LH, RF-RH), both ways.
+        rows += [(limb, b, LIMB_TO_BODY, 1) for b in targets]
+    # within limbs, both ways: LF -> RF, LH -> RH (left-right) and LF -> LH, RF -> RH (fore-hind)
+    # carry +phi (the receiver ahead by phi), the reverse connections -phi. The four-limb loop is
+    # consistent: RF and LH lead LF by phi, RH leads it by 2 phi.
     for a, b in ((16, 17), (18, 19), (16, 18), (17, 19)):
-        rows += [(a, b, WITHIN_LIMB), (b, a, WITHIN_LIMB)]
+        rows += [(a, b, WITHIN_LIMB, 1), (b, a, WITHIN_LIMB, -1)]
     return np.array(rows, dtype=np.int32)
 
 
 CONNECTIONS = _connections()
-# KIND_MASK[k, i, j] = 1 where oscillator i receives from j through coupling kind k.
+# KIND_MASK[k, i, j] = 1 where oscillator i receives from j through coupling kind k;
+# BIAS_SIGN[k, i, j] = the sign of kind k's phase bias on that connection (0 where none).
 KIND_MASK = np.zeros((5, N_OSC, N_OSC), np.float32)
-for _s, _r, _k in CONNECTIONS:
+BIAS_SIGN = np.zeros((5, N_OSC, N_OSC), np.float32)
+for _s, _r, _k, _sign in CONNECTIONS:
     KIND_MASK[_k, _r, _s] = 1.0
+    BIAS_SIGN[_k, _r, _s] = float(_sign)
 
 
 class CPGState(NamedTuple):
@@ -247,9 +263,8 @@ def unpack(params: jax.Array, cfg: CPGConfig) -> Unpacked:
     nu = jnp.concatenate([jnp.full(16, nu_body), jnp.full(4, nu_limb)])
     R = jnp.concatenate([jnp.full(16, R_body), jnp.full(4, R_limb)])
     w, phi = p[16:26:2], p[17:26:2]
-    mask = jnp.asarray(KIND_MASK)
-    W = jnp.einsum("k,kij->ij", w, mask)
-    PHI = jnp.einsum("k,kij->ij", phi, mask)
+    W = jnp.einsum("k,kij->ij", w, jnp.asarray(KIND_MASK))
+    PHI = jnp.einsum("k,kij->ij", phi, jnp.asarray(BIAS_SIGN))
     return Unpacked(eps, rho, nu, R, W, PHI)
 
 

@@ -141,12 +141,9 @@ def test_body_setpoints_amplitude_grows_with_eps():
     R = 0.065 * 3.01 + 0.196
     np.testing.assert_allclose(amp, 2 * R * cpg.PAPER_GROUND[:6], rtol=0.02)  # 0.39 ... 0.78 rad
     rate = (sp[-1, 6:] - sp[-1001, 6:]) / (t[-1] - t[-1001])
-    # Each limb locks in antiphase with its two limb neighbours; with phi = 3.136 (not exactly pi)
-    # each adds R w sin(pi + phi) to the intrinsic 2 pi nu (sign convention in cpg.py).
+    # The within-limb biases are antisymmetric, so the limbs turn at their own 2 pi nu.
     P = cpg.PAPER_GROUND
-    R_limb, w, phi = P[14] * 3.01 + P[15], P[24], P[25]
-    expected = 2 * np.pi * (P[10] * 3.01 + P[11]) + 2 * R_limb * w * np.sin(np.pi + phi)
-    np.testing.assert_allclose(rate, expected, rtol=2e-3)  # ~3.7 rad/s
+    np.testing.assert_allclose(rate, 2 * np.pi * (P[10] * 3.01 + P[11]), rtol=2e-3)  # ~3.76 rad/s
 
 
 def _rk4_numpy(params, n, dt):
@@ -179,3 +176,67 @@ def test_float32_accurate_over_60s_episode():
     err = np.abs(np.angle(np.exp(1j * (np.asarray(traj.phase[-1], np.float64) - th64))))
     assert err.max() < 1e-3, err.max()
     np.testing.assert_allclose(np.asarray(traj.amplitude[-1]), r64, atol=1e-5)
+
+
+# ----- antisymmetric couplings (phi_ji = -phi_ij for pairs coupled both ways) -----------------
+COLUMNS = {"ground": cpg.PAPER_GROUND, "mud": cpg.PAPER_MUD}
+IDX = {n: i for i, n in enumerate(cpg.PARAM_NAMES)}
+
+
+def _rates(params, seconds=30.0, dt=0.001):
+    t, ph = cpg.simulate_phases(params, seconds, dt)
+    k = len(t) // 2
+    return (ph[-1] - ph[k]) / (t[-1] - t[k]), ph[-1]
+
+
+def test_bidirectional_biases_are_antisymmetric():
+    u = cpg.unpack(jnp.asarray(cpg.PAPER_MUD), CFG)
+    W, PHI = np.asarray(u.W), np.asarray(u.PHI)
+    both = (W > 0) & (W.T > 0)
+    assert both.sum() == 2 * (14 + 8 + 4)  # body chain, contralateral, within-limb pairs
+    for kind in (cpg.CONTRA, cpg.WITHIN_LIMB):  # one Table 1 bias: +phi one way, -phi back
+        pair = (cpg.KIND_MASK[kind] > 0) & (cpg.KIND_MASK[kind].T > 0)
+        assert pair.sum() == (16 if kind == cpg.CONTRA else 8)
+        np.testing.assert_allclose(PHI[pair], -PHI.T[pair], atol=1e-6)
+    # The body chain's two Table 1 biases (-0.675 down, 0.7 up) are nearly opposite.
+    chain = (cpg.KIND_MASK[cpg.DOWN] > 0) | (cpg.KIND_MASK[cpg.UP] > 0)
+    np.testing.assert_allclose(PHI[chain], -PHI.T[chain], atol=0.03)
+    assert np.all(np.sign(PHI[chain]) == -np.sign(PHI.T[chain]))
+
+
+@pytest.mark.parametrize("column", ["ground", "mud"])
+def test_within_limb_locked_differences_equal_bias_and_frequency_is_2_pi_nu(column):
+    p = COLUMNS[column]
+    rate, ph = _rates(p)
+    phi = float(p[IDX["phi_within_limb"]])
+    rel = np.mod(ph[16:20] - ph[16], 2 * np.pi)  # LF, RF, LH, RH relative to LF
+    np.testing.assert_allclose(rel, np.mod([0.0, phi, phi, 2 * phi], 2 * np.pi), atol=2e-3)
+    nu_limb = p[IDX["limb_cv1"]] * p[IDX["drive"]] + p[IDX["limb_cv0"]]
+    np.testing.assert_allclose(rate[16:20], 2 * np.pi * nu_limb, rtol=1e-3)
+
+
+@pytest.mark.parametrize("column", ["ground", "mud"])
+def test_contralateral_locked_difference_equals_bias_without_limb_drive(column):
+    p = np.array(COLUMNS[column])
+    p[IDX["w_limb_to_body"]] = 0.0  # the body network alone,
+    p[IDX["phi_body_up"]] = -p[IDX["phi_body_down"]]  # with consistent chain biases
+    rate, ph = _rates(p)
+    lr = np.mod(ph[8:16] - ph[0:8], 2 * np.pi)
+    np.testing.assert_allclose(lr, p[IDX["phi_contralateral"]], atol=2e-3)
+    nu_body = p[IDX["body_cv1"]] * p[IDX["drive"]] + p[IDX["body_cv0"]]
+    np.testing.assert_allclose(rate[:16], 2 * np.pi * nu_body, rtol=1e-3)
+
+
+@pytest.mark.parametrize("column", ["ground", "mud"])
+def test_body_wave_travels_head_to_tail_for_both_columns(column):
+    _, ph = _rates(COLUMNS[column])
+    for side in (0, 8):
+        lag = np.mod(ph[side : side + 7] - ph[side + 1 : side + 8], 2 * np.pi)  # rostral minus caudal
+        assert np.all(lag > 0.02) and np.all(lag < np.pi), lag
+
+
+def test_paper_mud_limbs_turn_forward_at_079_of_ground():
+    g, _ = _rates(cpg.PAPER_GROUND)
+    m, _ = _rates(cpg.PAPER_MUD)
+    assert np.all(m[16:20] > 0)
+    np.testing.assert_allclose(m[16:20] / g[16:20], 0.79, rtol=0.03)
