@@ -18,8 +18,8 @@ whole episodes (`salamander_mjx.evaluation.evaluate`), batched. Writes <out>/mud
 from PAPER_GROUND in the mud and runs each of those 52 gaits (and PAPER_GROUND) R times: which
 single directions help in this mud. Writes <out>/mud_sensitivity.json and .png.
 
---drives D1,D2,... instead runs PAPER_GROUND alone and PAPER_GROUND with only the drive changed
-to each Di in the mud, --repeats R episodes each from the same R starts (paired, one batch), and
+--drives D1,D2,... instead runs PAPER_GROUND alone, the Table 1 switch (PAPER_GROUND -> PAPER_MUD)
+and PAPER_GROUND with only the drive changed to each Di in the mud, --repeats R episodes each from the same R starts (paired, one batch), and
 reports every outcome (reached, left sideways, behind, exploded, time limit) and the fraction of
 episodes in which the robot turned upside down: how far a drive-only adaptation can go on this
 course, and what it loses the rest to. Writes <out>/mud_drives.json and .png.
@@ -246,7 +246,7 @@ def _drives(args, cfg) -> int:
 
     try:
         drives = [float(x) for x in args.drives.split(",")]
-        gaits = [policy.load("paper_ground")] + [
+        gaits = [policy.load("paper_ground"), policy.load("paper_switch")] + [
             policy.by_terrain(cpg.PAPER_GROUND, policy.with_drive(cpg.PAPER_GROUND, d), f"mud drive {d:g}")
             for d in drives
         ]
@@ -263,7 +263,7 @@ def _drives(args, cfg) -> int:
     rows = [
         {
             "gait": n,
-            "mud_drive": (None if i == 0 else drives[i - 1]),
+            "mud_drive": (None if i < 2 else drives[i - 2]),
             "success_rate": r["success_rate"],
             "mean_progress_m": float(np.mean(r["progress"])),
             "outcome": r["outcome"],

@@ -4,7 +4,8 @@
 
 Everything runs as one batched, jitted MJX call. Writes <out>/summary.csv, <out>/drive_scan.csv
 and PNG plots, prints a table and the simulation-core acceptance checks (measured, pass/fail).
-Runs from the deterministic start (task.reset_phase_noise=0) unless overridden.
+Runs from the deterministic start (task.reset_phase_noise=0, task.reset_limb_jitter=0) unless
+overridden.
 """
 
 from __future__ import annotations
@@ -53,7 +54,10 @@ def main(argv=None) -> int:
 
     # The acceptance figures are for the deterministic start and 0.1 s control steps (docs/model.md;
     # the learner's 1 s steps would only coarsen the traces); a later override wins.
-    cfg = cli_config(args.config, ["task.reset_phase_noise=0", "sim.ctrl_dt=0.1", *args.overrides])
+    cfg = cli_config(
+        args.config,
+        ["task.reset_phase_noise=0", "task.reset_limb_jitter=0", "sim.ctrl_dt=0.1", *args.overrides],
+    )
     if cfg is None:
         return 2
     out = pathlib.Path(args.out)

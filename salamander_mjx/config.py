@@ -15,6 +15,8 @@ from typing import Any, Sequence
 
 import yaml
 
+from salamander_mjx.constants import SOLIMP_DMAX
+
 CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent / "configs"
 
 
@@ -111,21 +113,27 @@ class TerrainConfig:
                                  "length scale of the smooth ground-to-mud blend [m]", 0.0, 5.0, lo_open=True)
     ground_friction: float = _f(1.0, "Coulomb friction coefficient on firm ground [-]", 0.0, 5.0)
     mud_friction: float = _f(0.3, "Coulomb friction coefficient in mud [-]", 0.0, 5.0)
-    ground_stiffness: float = _f(2.0e4,
-                                 "contact stiffness on firm ground (MuJoCo direct solref) [1/s^2]", 1.0, 1e7)
-    ground_damping: float = _f(300.0, "contact damping on firm ground (direct solref) [1/s]", 0.0, 1e5)
-    mud_stiffness: float = _f(30.0,
-                              "contact stiffness in mud: lower = deeper, load-dependent sinkage [1/s^2]",
-                              1.0, 1e7)
-    mud_damping: float = _f(15.0, "contact damping in mud (direct solref) [1/s]", 0.0, 1e5)
-    mud_limb_damping: float = _f(10.0, "resistance of mud to a limb sweeping through it, as joint damping "
-                                 "(implicit) [N m s / rad]", 0.0, 1e3)
-    mud_drag_normal: float = _f(80.0, "mud resistance across a body link (and vertical) [N s / m]", 0.0, 1e3)
-    mud_drag_tangential: float = _f(25.0, "mud resistance along a body link [N s / m]", 0.0, 1e3)
-    mud_drag_foot: float = _f(5.0, "isotropic mud resistance on each foot [N s / m]", 0.0, 1e3)
-    mud_depth: float = _f(0.04,
-                          "depth of the mud layer: parts lower than this feel drag [m]",
-                          0.0, 1.0, lo_open=True)
+    contact_stiffness: float = _f(2500.0,
+                                  "stiffness of every robot-terrain contact, on the ground and on the mud's "
+                                  "firm bottom (MuJoCo direct solref) [1/s^2]; with damping 100 critically "
+                                  "damped", 1.0, 1e7)
+    contact_damping: float = _f(100.0,
+                                "damping of every robot-terrain contact (direct solref) [1/s]; at most "
+                                "1 / (sim.sim_dt x 0.95), beyond which one step over-corrects the contact "
+                                "velocity (190 at 5 ms; 300 bounced feet back at restitution 0.8)", 0.0, 1e5)
+    mud_depth: float = _f(0.10,
+                          "depth of the mud: its firm bottom lies this far below the surface z = 0 (a "
+                          "negative contact margin -mud_depth x s(y) on each contact geom) [m]; 0.10 "
+                          "buries the feet and lets the belly touch the mud", 0.0, 0.5)
+    mud_drag_foot: float = _f(8000.0,
+                              "mud resistance on a fully immersed foot, isotropic [N s / m] (a sticky clay: "
+                              "Stokes drag of a 4 cm sphere in ~2e4 Pa s)", 0.0, 1e5)
+    mud_drag_normal: float = _f(450.0,
+                                "mud resistance on a fully immersed body link, across it and vertically "
+                                "[N s / m]", 0.0, 1e5)
+    mud_drag_tangential: float = _f(150.0,
+                                    "mud resistance on a fully immersed body link, along it [N s / m]", 0.0,
+                                    1e5)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,9 +158,15 @@ class TaskConfig:
                      choices=("progress", "eq11"))
     episode_length_s: float = _f(60.0, "time limit of an episode (truncation, not termination) [s]", 0.1, 1e5)
     reset_phase_noise: float = _f(3.1416,
-                                  "each oscillator's initial phase is shifted by U(-this, this) at every "
-                                  "reset, drawn from the env's key (pi: uniform, every episode differs; 0: "
-                                  "one deterministic start) [rad]", 0.0, 3.1416)
+                                  "each body oscillator's initial phase is shifted by U(-this, this) at every "
+                                  "reset, and the four limb oscillators by one common U(-this, this), drawn from "
+                                  "the env's key (pi: uniform, every episode differs; 0: one deterministic "
+                                  "start) [rad]", 0.0, 3.1416)
+    reset_limb_jitter: float = _f(0.3,
+                                  "each limb oscillator's initial phase also differs from the trot pattern (LF "
+                                  "and RH in phase, RF and LH opposite) by U(-this, this) [rad]: limbs at "
+                                  "independent random angles levered 2 in 256 robots over in the first second",
+                                  0.0, 3.1416)
     max_speed: float = _f(50.0,
                           "any |qvel| above this, in any substep, counts as an exploding state "
                           "[rad/s or m/s]",
@@ -323,6 +337,13 @@ def _cross_checks(cfg: Config) -> None:
     if t.mud_end <= t.mud_start:
         raise ConfigError(
             f"terrain.mud_end={t.mud_end!r}: must be greater than terrain.mud_start={t.mud_start!r}"
+        )
+    limit = 1.0 / (s.sim_dt * SOLIMP_DMAX)
+    if t.contact_damping > limit:
+        raise ConfigError(
+            f"terrain.contact_damping={t.contact_damping!r}: over-corrects the contact velocity in one "
+            f"step of sim.sim_dt={s.sim_dt!r} (h x b x dmax = {s.sim_dt * t.contact_damping * SOLIMP_DMAX:.2f} "
+            f"> 1); allowed: at most {limit:.1f} at this sim_dt"
         )
     if cfg.ddpg.batch_size > cfg.ddpg.replay_capacity:
         raise ConfigError(

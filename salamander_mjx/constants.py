@@ -30,3 +30,5 @@ FOOT_RADIUS = 0.02
 LIMB_RADIUS = 0.012
 LIMB_OFFSET = 0.06
 """Lateral strut from the side of the girdle link to the limb axis [m]: widens the stance."""
+SOLIMP_DMAX = 0.95
+"""Largest impedance d of the robot's contacts (solimp 0.9 0.95 0.001, MuJoCo's default)."""

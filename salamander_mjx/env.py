@@ -1,8 +1,8 @@
 """The salamander Brax env: CPG ODE, PD servos, MJX contact physics and mud in one jitted step.
 
 This module owns the env's schema; nothing outside it indexes an observation by number:
-  observation [7]  one-hot terrain under the girdle midpoint (3: ground, mud, unused), then x, y [m]
-                   and vx, vy [m/s] of the girdle midpoint (velocity averaged over the control
+  observation [7]  one-hot terrain under the fore girdle (3: ground, mud, unused; `terrain_y`),
+                   then x, y [m] and vx, vy [m/s] of the girdle midpoint (velocity averaged over the control
                    interval). Read it with `on_ground`, `in_mud`, `girdle_xy`, `girdle_y`,
                    `girdle_velocity`.
   action [26]      the CPG parameters of Table 1 normalized to [-1, 1] (`ACTION_SPEC`,
@@ -17,7 +17,7 @@ moving away from the centre line; or "eq11", the paper's r = V cos(delta) - V |s
 
 `step` never leaves a non-finite value in an observation or reward: an env whose physics or CPG
 state becomes non-finite or explodes (|qvel| > task.max_speed in any substep, or the girdle
-moving faster than task.max_girdle_speed) ends with outcome bad_state and is reset in place to
+moving faster than task.max_girdle_speed in any substep) ends with outcome bad_state and is reset in place to
 the initial state; the other envs are untouched. Ordinary ends (target reached, left the course,
 time limit) set `done`; `reset_done` restarts finished envs (the trainer's auto-reset), and
 rollouts that record whole episodes simply keep stepping and read the outcome of the first end.
@@ -53,12 +53,12 @@ def make_observation(kind: jax.Array, xy: jax.Array, vel: jax.Array) -> jax.Arra
 
 
 def on_ground(obs: jax.Array) -> jax.Array:
-    """[..] bool: the girdle midpoint is on firm ground (obs [.., 7])."""
+    """[..] bool: the fore girdle is on firm ground (obs [.., 7])."""
     return obs[..., _GROUND] > 0.5
 
 
 def in_mud(obs: jax.Array) -> jax.Array:
-    """[..] bool: the girdle midpoint is in mud (obs [.., 7])."""
+    """[..] bool: the fore girdle is in mud (obs [.., 7])."""
     return obs[..., _MUD] > 0.5
 
 
@@ -141,16 +141,15 @@ class SalamanderEnv(Env):
         mj_data = mujoco.MjData(self.mj_model)
         mujoco.mj_forward(self.mj_model, mj_data)
         self.init_qpos = np.array(mj_data.qpos, np.float32)
-        # MJX's own data layout (static contact set), with C's forward kinematics at rest.
-        self._init_data = mjx.make_data(self.mjx_model).replace(
-            qpos=jnp.asarray(mj_data.qpos, jnp.float32),
-            xpos=jnp.asarray(mj_data.xpos, jnp.float32),
-            xipos=jnp.asarray(mj_data.xipos, jnp.float32),
-            geom_xpos=jnp.asarray(mj_data.geom_xpos, jnp.float32),
-            geom_xmat=jnp.asarray(mj_data.geom_xmat.reshape(-1, 3, 3), jnp.float32),
-            xmat=jnp.asarray(mj_data.xmat.reshape(-1, 3, 3), jnp.float32),
-            subtree_com=jnp.asarray(mj_data.subtree_com, jnp.float32),
-        )
+        # MJX's own data layout (static contact set); `_at_rest` fills in kinematics and inertia.
+        self._init_data = self._at_rest(mjx.make_data(self.mjx_model), jnp.asarray(self.init_qpos))
+
+    def _at_rest(self, data: mjx.Data, qpos: jax.Array) -> mjx.Data:
+        """`data` at rest at `qpos`: kinematics, centre of mass, cdof and the mass matrix (the mud
+        forces of the first substep need them)."""
+        data = data.replace(qpos=qpos, qvel=jnp.zeros_like(data.qvel))
+        m = self.mjx_model
+        return mjx.crb(m, mjx.com_pos(m, mjx.kinematics(m, data)))
 
     # ----- Brax Env interface -------------------------------------------------------------
     @property
@@ -176,22 +175,32 @@ class SalamanderEnv(Env):
         return ACTION_SPEC
 
     def reset(self, rng: jax.Array, terrain_params: terrain.TerrainParams | None = None) -> State:
-        """Initial state at the start line: the robot at rest, the CPG phases shifted at random by
-        up to `task.reset_phase_noise` (from `rng`; 0 gives the same start every time).
+        """Initial state at the start line: the robot at rest, the CPG phases shifted at random
+        (`task.reset_phase_noise`, `task.reset_limb_jitter`, from `rng`; 0 and 0 give the same
+        start every time), each limb
+        already at the angle of its oscillator's phase (so the servos do not swing the limbs round
+        at t = 0) and the body lowered until its lowest foot or belly touches the ground.
 
         Args:
           rng: PRNG key.
           terrain_params: this env's terrain (default: from the config).
         """
         tp = self.terrain_default if terrain_params is None else terrain_params
-        data = self._init_data
-        xy = self._girdle_xy(data)
         k_next, k_phase = jax.random.split(rng)
         cs = cpg.initial_state()
-        noise = self.cfg.task.reset_phase_noise
-        if noise > 0:  # amplitudes start at 0, so a shifted phase moves no joint at t = 0
-            shift = jax.random.uniform(k_phase, cs.phase.shape, jnp.float32, -noise, noise)
-            cs = cs._replace(phase=jnp.mod(cs.phase + shift, 2.0 * jnp.pi))
+        t = self.cfg.task
+        if t.reset_phase_noise > 0 or t.reset_limb_jitter > 0:
+            # Amplitudes start at 0, so a shifted phase moves no body joint at t = 0; the limbs keep
+            # the trot pattern of `cpg.initial_state` up to a jitter and share one random shift.
+            k_body, k_limbs, k_jitter = jax.random.split(k_phase, 3)
+            noise, jitter = t.reset_phase_noise, t.reset_limb_jitter
+            body = jax.random.uniform(k_body, (cpg.N_BODY_OSC,), jnp.float32, -noise, noise)
+            limbs = jax.random.uniform(k_limbs, (), jnp.float32, -noise, noise) + jax.random.uniform(
+                k_jitter, (cpg.N_LIMB_OSC,), jnp.float32, -jitter, jitter
+            )
+            cs = cs._replace(phase=jnp.mod(cs.phase + jnp.concatenate([body, limbs]), 2.0 * jnp.pi))
+        data = self._start_pose(cs)
+        xy = self._girdle_xy(data)
         info = {
             "cpg": cs,
             "terrain": tp,
@@ -204,12 +213,12 @@ class SalamanderEnv(Env):
             "outcome": jnp.int32(RUNNING),
             "rng": k_next,  # the next reset of this env draws from here
         }
-        obs = self._obs(tp, xy, jnp.zeros(2, jnp.float32))
+        obs = self._obs(tp, data, xy, jnp.zeros(2, jnp.float32))
         zero = jnp.float32(0.0)
         metrics = {
             "progress": xy[1],
             "speed": zero,
-            "in_mud": zero,
+            "in_mud": terrain.terrain_kind(tp, self.terrain_y(data)).astype(jnp.float32),
             "drive": zero,
             "uprightness": self.uprightness(data),
         }
@@ -253,7 +262,7 @@ class SalamanderEnv(Env):
         u = jax.vmap(lambda p: cpg.unpack(p, self.cfg.cpg))(params)
         tp = state.info["terrain"]
         v_sub = jax.vmap(self._substep_peak)
-        carry = (state.pipeline_state, state.info["cpg"], jnp.zeros(action.shape[0], jnp.float32))
+        carry = (state.pipeline_state, state.info["cpg"], jnp.zeros((action.shape[0], 2), jnp.float32))
         (data, cs, peak), _ = jax.lax.scan(
             lambda c, _: (v_sub(u, tp, *c), None), carry, None, length=self.n_substeps
         )
@@ -263,7 +272,8 @@ class SalamanderEnv(Env):
         self, state: State, params: jax.Array, data: mjx.Data, cs: cpg.CPGState, peak_speed: jax.Array
     ) -> State:
         """After the substeps of one env: reward, outcome, bad-state reset, observation.
-        peak_speed: the largest |qvel| seen in any substep of this control step (inf if NaN)."""
+        peak_speed: [2] the largest |qvel| and the largest girdle speed seen in any substep of
+        this control step (inf if NaN)."""
         info = state.info
         tp = info["terrain"]
         xy = self._girdle_xy(data)
@@ -280,8 +290,8 @@ class SalamanderEnv(Env):
         )
         # An explosion can pass within one control step (measured: a girdle thrown 16 m in 1 s,
         # back to moderate speeds by the step's end), so the guard uses the peak over substeps.
-        bad = bad | (peak_speed > self.cfg.task.max_speed)
-        bad = bad | ~(jnp.linalg.norm(vel) <= self.cfg.task.max_girdle_speed)
+        bad = bad | ~(peak_speed[0] <= self.cfg.task.max_speed)
+        bad = bad | ~(peak_speed[1] <= self.cfg.task.max_girdle_speed)
         t = self.cfg.task
         reached = xy[1] >= t.target_distance
         left_side = jnp.abs(xy[0]) > t.course_half_width
@@ -303,7 +313,7 @@ class SalamanderEnv(Env):
         xy = jnp.where(bad, fresh.info["prev_xy"], xy)
         vel = jnp.where(bad, 0.0, vel)
         reward = jnp.where(bad, 0.0, reward)
-        obs = self._obs(tp, xy, vel)
+        obs = self._obs(tp, data, xy, vel)
 
         info = {
             **info,
@@ -319,7 +329,7 @@ class SalamanderEnv(Env):
         metrics = {
             "progress": xy[1],
             "speed": jnp.linalg.norm(vel),
-            "in_mud": terrain.terrain_kind(tp, xy[1]).astype(jnp.float32),
+            "in_mud": terrain.terrain_kind(tp, self.terrain_y(data)).astype(jnp.float32),
             "drive": params[ACTION_SPEC.exploration],
             "uprightness": self.uprightness(data),
         }
@@ -329,13 +339,23 @@ class SalamanderEnv(Env):
         )
 
     # ----- physics -------------------------------------------------------------------------
+    def _start_pose(self, cs: cpg.CPGState) -> mjx.Data:
+        """Data at rest with each limb at g theta of its oscillator (wrapped to [-pi, pi)) and the
+        body (all links level) at the height where its lowest contact point touches z = 0."""
+        q_limb = cpg.wrap_angle(cpg.limb_phase(cs, self.cfg.cpg.limb_gain))
+        foot_drop = self.cfg.robot.limb_length * jnp.cos(q_limb) + C.FOOT_RADIUS  # girdle to foot bottom
+        height = jnp.maximum(C.LINK_HALF_HEIGHT, jnp.max(foot_drop)) + 1e-3
+        qpos = jnp.asarray(self.init_qpos).at[self.idx.limb_qpos].set(q_limb)
+        qpos = qpos.at[self.idx.root_qpos + 2].set(height)
+        return self._at_rest(self._init_data, qpos)
+
     def substep(self, u: cpg.Unpacked, tp: terrain.TerrainParams, data: mjx.Data, cs: cpg.CPGState):
         """One physics substep: CPG ODE, PD servo targets, terrain contact properties and mud
-        drag (from the kinematics of the previous substep), then `mjx.step`."""
+        forces (from the kinematics of the previous substep), then `mjx.step`."""
         dt = self.cfg.sim.sim_dt
         cs = cpg.step(u, cs, dt, self.cfg.cpg.integrator)
+        model = terrain.apply_to_model(self.mjx_model, tp, self.idx, data.geom_xpos)
         data = data.replace(ctrl=self.servo_targets(u, cs, data.qpos), xfrc_applied=self.mud_forces(tp, data))
-        model = terrain.apply_to_model(self.mjx_model, tp, self.idx, data.geom_xpos, C.FOOT_RADIUS)
         return mjx.step(model, data), cs
 
     def integrate(self, u, tp, data, cs, n: int):
@@ -345,24 +365,35 @@ class SalamanderEnv(Env):
     def _integrate(self, u, tp, data, cs, n: int):
         """`integrate`, also returning the peak |qvel| over the substeps (inf if any was NaN)."""
         (data, cs, peak), _ = jax.lax.scan(
-            lambda c, _: (self._substep_peak(u, tp, *c), None), (data, cs, jnp.float32(0.0)), None, length=n
+            lambda c, _: (self._substep_peak(u, tp, *c), None),
+            (data, cs, jnp.zeros(2, jnp.float32)),
+            None,
+            length=n,
         )
         return data, cs, peak
 
     def _substep_peak(self, u, tp, data, cs, peak):
+        """`substep`, carrying peak [2]: the largest |qvel| and the largest girdle speed [m/s] seen
+        in any substep so far (inf if NaN)."""
         data, cs = self.substep(u, tp, data, cs)
         speed = jnp.max(jnp.abs(jnp.nan_to_num(data.qvel, nan=jnp.inf)))
-        return data, cs, jnp.maximum(peak, speed)
+        g = self.idx.girdle_bodies
+        girdle = terrain.point_velocity(data.cvel, data.subtree_com, g, self.idx.root_body, data.xipos[g])
+        girdle = jnp.max(jnp.nan_to_num(jnp.linalg.norm(girdle, axis=-1), nan=jnp.inf))
+        return data, cs, jnp.maximum(peak, jnp.stack([speed, girdle]))
 
     def servo_targets(self, u: cpg.Unpacked, cs: cpg.CPGState, qpos: jax.Array) -> jax.Array:
-        """Actuator targets [10]: body Theta_k (eq. 7), then limb q + wrap(g theta - q) (eq. 8)."""
+        """Actuator targets [10]: body Theta_k (eq. 7), then each limb's q + e (eq. 8), with e the
+        limb's lag behind g theta (`limb_lag`) where it lags and 0 (hold) where it runs ahead."""
         q_limb = qpos[self.idx.limb_qpos]
-        limb = q_limb + cpg.wrap_angle(cpg.limb_phase(cs, self.cfg.cpg.limb_gain) - q_limb)
-        return jnp.concatenate([cpg.body_setpoints(u, cs), limb])
+        lag = limb_lag(cpg.limb_phase(cs, self.cfg.cpg.limb_gain), q_limb)
+        return jnp.concatenate([cpg.body_setpoints(u, cs), q_limb + jnp.maximum(lag, 0.0)])
 
     def mud_forces(self, tp: terrain.TerrainParams, data) -> jax.Array:
-        """Mud drag as xfrc_applied [nbody, 6] for the current kinematics of `data`."""
-        return terrain.mud_forces(tp, data, self.idx, C.LINK_HALF_HEIGHT, C.FOOT_RADIUS)
+        """Mud resistance as xfrc_applied [nbody, 6] for the current kinematics of `data`."""
+        return terrain.mud_forces(
+            tp, self.mjx_model, data, self.idx, self.cfg.sim.sim_dt, C.LINK_HALF_HEIGHT, C.FOOT_RADIUS
+        )
 
     # ----- observation ---------------------------------------------------------------------
     def uprightness(self, data) -> jax.Array:
@@ -376,8 +407,27 @@ class SalamanderEnv(Env):
         g = self.idx.girdle_bodies
         return 0.5 * (data.xpos[g[0], :2] + data.xpos[g[1], :2])
 
-    def _obs(self, tp: terrain.TerrainParams, xy: jax.Array, vel: jax.Array) -> jax.Array:
-        return make_observation(terrain.terrain_kind(tp, xy[1]), xy, vel)
+    def terrain_y(self, data) -> jax.Array:
+        """Where the terrain flag is read: y of the fore (shoulder) girdle [m]. The fore feet step
+        within a limb length of it, so the flag turns to mud when the fore feet reach the mud,
+        about one control step before the girdle midpoint does (the midpoint is 0.58 m behind)."""
+        return data.xpos[self.idx.girdle_bodies[0], 1]
+
+    def _obs(self, tp: terrain.TerrainParams, data, xy: jax.Array, vel: jax.Array) -> jax.Array:
+        return make_observation(terrain.terrain_kind(tp, self.terrain_y(data)), xy, vel)
+
+
+LIMB_AHEAD = 0.5 * np.pi
+"""How far a limb may run ahead of its oscillator and still count as ahead (held), not as lagging
+by almost a whole turn [rad]."""
+
+
+def limb_lag(target_phase: jax.Array, q: jax.Array) -> jax.Array:
+    """How far each limb angle q lags its wrapped setpoint g theta, in [-LIMB_AHEAD, 2 pi -
+    LIMB_AHEAD) [rad]. A limb stalled behind its oscillator keeps a positive lag (it is pushed
+    forwards) until it is lapped; a symmetric wrap to [-pi, pi) would command it backwards as
+    soon as it fell half a turn behind."""
+    return jnp.mod(target_phase - q + LIMB_AHEAD, 2.0 * np.pi) - LIMB_AHEAD
 
 
 def _all_finite(x: jax.Array) -> jax.Array:

@@ -89,7 +89,8 @@ def mjcf(cfg: Config) -> str:
     <joint armature="{r.armature}" damping="{r.joint_damping}"/>
     <default class="contact">
       <geom contype="0" conaffinity="1" condim="3" priority="1" friction="1 0.005 0.0001"
-            solref="{-cfg.terrain.ground_stiffness} {-cfg.terrain.ground_damping}" rgba="0.2 0.2 0.2 1"/>
+            solref="{-cfg.terrain.contact_stiffness} {-cfg.terrain.contact_damping}"
+            solimp="0.9 {C.SOLIMP_DMAX} 0.001" rgba="0.2 0.2 0.2 1"/>
     </default>
   </default>
   <visual><global offwidth="960" offheight="540"/></visual>
@@ -136,6 +137,14 @@ class Indices:
         self.root_body = int(self.link_bodies[0])
         self.root_qpos = int(m.jnt_qposadr[name(J, "root")])  # the free joint: x y z, then a quaternion
         self.robot_geoms = np.flatnonzero(m.geom_bodyid > 0)  # all but the world's (the floor)
+        # The mud acts at the belly and foot geoms; point_chain[i, j] = 1 where dof j moves the
+        # body of mud point i (the dofs of the body and its ancestors), for its Jacobian.
+        mud_bodies = np.concatenate([self.link_bodies, self.limb_bodies])
+        self.point_chain = np.zeros((len(mud_bodies), m.nv), np.float32)
+        for i, b in enumerate(mud_bodies):
+            while b > 0:
+                self.point_chain[i, m.dof_bodyid == b] = 1.0
+                b = m.body_parentid[b]
         for arr in (self.belly_geoms, self.foot_geoms, self.link_bodies, self.limb_bodies):
             if (arr < 0).any():
                 raise RuntimeError("robot MJCF lacks an expected name (constants.py and robot.py disagree)")

@@ -1,15 +1,22 @@
-"""Ground-to-mud terrain: per-env parameters, position-dependent contact properties, mud drag.
+"""Ground-to-mud terrain: per-env parameters, position-dependent contacts, mud forces on the robot.
 
-Mud is three pieces of physics (docs/terrain.md), each a function of where a robot part is:
-  (a) Coulomb friction of each contact geom, blended from `ground_friction` to `mud_friction`;
-  (b) soft contact: MuJoCo's direct solref (-stiffness, -damping) blended from firm to soft, which
-      gives load-dependent sinkage;
-  (c) a linear resistive force -B v on the parts inside the mud layer, anisotropic on body links
-      (across the link > along it, as in resistive force theory) and isotropic on the feet
-      (explicit, through xfrc_applied), plus the resistance to a limb sweeping its foot through
-      the mud as extra limb-joint damping (implicit in the integrator, so stable when large).
-The blend weight is a product of two sigmoids along +y, so every property is smooth in position.
-All parameters are arrays in `TerrainParams` and may differ per env inside one jitted call.
+The course is the plane z = 0 (the mud surface); mud covers mud_start <= y <= mud_end. Mud is
+three pieces of physics (docs/terrain.md), each a smooth function of where a robot part is:
+  (a) friction: each contact geom's Coulomb friction, blended from `ground_friction` to
+      `mud_friction` (the friction of the firm bottom under the mud);
+  (b) sinkage: the firm bottom lies `mud_depth` below the surface. Each contact geom carries a
+      negative contact margin -mud_depth x s(y) (MuJoCo adds the two geoms' margins; MJX and C
+      agree), so a part in the mud sinks to the bottom and stands on it with the same critically
+      damped contact as on firm ground: no soft spring stores energy, and a part walking out
+      climbs a ramp as wide as the ground-to-mud transition;
+  (c) resistance: a viscous force -D v on every part below the surface, proportional to how
+      deep it is immersed (resistive-force-theory style: a foot sweeping back through the mud
+      pushes the robot forwards, a faster limb meets more resistance). Feet are isotropic, body
+      links anisotropic (across a link > along it). The force is applied from outside, at the
+      part (`xfrc_applied`), with the implicit-equivalent gain (I + h D A)^-1 D, A the parts'
+      inverse effective mass, so it is stable for any D at the simulation step h.
+The blend weight s(y) is a product of two sigmoids along +y. All parameters are arrays in
+`TerrainParams` and may differ per env inside one jitted call.
 """
 
 from __future__ import annotations
@@ -18,8 +25,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from mujoco import mjx
 
 from salamander_mjx.config import TerrainConfig
+from salamander_mjx.constants import SOLIMP_DMAX
 
 FIELDS = tuple(TerrainConfig.__dataclass_fields__)
 
@@ -36,15 +45,12 @@ class TerrainParams:
     transition_width: jax.Array
     ground_friction: jax.Array
     mud_friction: jax.Array
-    ground_stiffness: jax.Array
-    ground_damping: jax.Array
-    mud_stiffness: jax.Array
-    mud_damping: jax.Array
-    mud_limb_damping: jax.Array
+    contact_stiffness: jax.Array
+    contact_damping: jax.Array
+    mud_depth: jax.Array
+    mud_drag_foot: jax.Array
     mud_drag_normal: jax.Array
     mud_drag_tangential: jax.Array
-    mud_drag_foot: jax.Array
-    mud_depth: jax.Array
 
     @classmethod
     def from_config(cls, cfg: TerrainConfig) -> "TerrainParams":
@@ -64,6 +70,16 @@ class TerrainParams:
         return TerrainParams(**out)
 
 
+def max_stable_damping(sim_dt: float, dmax: float = SOLIMP_DMAX) -> float:
+    """Largest contact damping b [1/s] that does not over-correct a contact velocity in one step.
+
+    With impedance d the constraint accelerates a contact by d (-b v - k r); one step of h then
+    changes v by -h d b v, which reverses the contact velocity (a rebound from damping alone) once
+    h d b > 1. MuJoCo's recommendation timeconst >= 2 h is the same bound, b <= 1 / (h dmax).
+    """
+    return 1.0 / (sim_dt * dmax)
+
+
 def mud_weight(tp: TerrainParams, y: jax.Array) -> jax.Array:
     """How much of the mud's properties apply at course position y [m]: 0 ground, 1 mud."""
     w = tp.transition_width
@@ -76,43 +92,41 @@ def terrain_kind(tp: TerrainParams, y: jax.Array) -> jax.Array:
 
 
 def contact_properties(tp: TerrainParams, y: jax.Array):
-    """Friction [n, 3] and direct solref [n, 2] of contact geoms at positions y [n] (m)."""
+    """Friction [n, 3] and contact margin [n] (m, <= 0) of contact geoms at positions y [n] (m).
+
+    The margin -mud_depth s(y) lowers the firm surface under a geom to the mud's bottom."""
     s = mud_weight(tp, y)
     mu = (1.0 - s) * tp.ground_friction + s * tp.mud_friction
-    # Log-linear blend of stiffness and damping: they differ by orders of magnitude.
-    k = jnp.exp((1.0 - s) * jnp.log(tp.ground_stiffness) + s * jnp.log(tp.mud_stiffness))
-    b = jnp.exp(
-        (1.0 - s) * jnp.log(jnp.maximum(tp.ground_damping, 1e-6))
-        + s * jnp.log(jnp.maximum(tp.mud_damping, 1e-6))
-    )
     friction = jnp.stack([mu, jnp.full_like(mu, 0.005), jnp.full_like(mu, 1e-4)], axis=-1)
-    solref = jnp.stack([-k, -b], axis=-1)
-    return friction, solref
+    return friction, -tp.mud_depth * s
 
 
-def apply_to_model(model, tp: TerrainParams, idx, geom_xpos: jax.Array, foot_radius: float):
-    """`model` with the terrain's position-dependent properties for this env's current pose.
+def apply_to_model(model, tp: TerrainParams, idx, geom_xpos: jax.Array):
+    """`model` with the terrain's position-dependent contact properties for this env's pose:
+    friction and margin of the robot's contact geoms (they have priority over the floor, so
+    their friction is the contact's; the margin adds to the floor's 0) from where each geom is.
 
-    Sets (a) friction and (b) solref of the robot's contact geoms (they have priority over the
-    floor, so these are the contacts' values) from where each geom is, and (c, implicit part)
-    adds `mud_limb_damping` x immersion of the foot to each limb joint's damping, which the
-    implicitfast integrator treats implicitly (stable for any value).
     Args:
       model: mjx.Model (unbatched; call inside vmap).
       tp: this env's terrain.
       idx: robot.Indices.
       geom_xpos: [ngeom, 3] geom positions (m).
-      foot_radius: radius of the foot spheres (m).
     """
     g = idx.contact_geoms
-    friction, solref = contact_properties(tp, geom_xpos[g, 1])
-    w_foot = drag_weight(tp, geom_xpos[idx.foot_geoms], foot_radius)
-    damping = model.dof_damping.at[idx.limb_dof].add(w_foot * tp.mud_limb_damping)
+    friction, margin = contact_properties(tp, geom_xpos[g, 1])
     return model.replace(
         geom_friction=model.geom_friction.at[g].set(friction),
-        geom_solref=model.geom_solref.at[g].set(solref),
-        dof_damping=damping,
+        geom_margin=model.geom_margin.at[g].set(margin),
     )
+
+
+def immersion(pos_z: jax.Array, radius: float) -> jax.Array:
+    """Immersed fraction [n] of a sphere or horizontal capsule of `radius` centred at height pos_z
+    [n] below the mud surface z = 0: 0 above it, 1 fully under, linear in the depth of its lowest
+    point in between (softened over ~1 mm so that it is smooth)."""
+    depth = (radius - pos_z) / (2.0 * radius)
+    k = 2.0 * radius / 1e-3
+    return (jax.nn.softplus(k * depth) - jax.nn.softplus(k * (depth - 1.0))) / k
 
 
 def point_velocity(
@@ -123,45 +137,63 @@ def point_velocity(
     return lin + jnp.cross(ang, points - subtree_com[root])
 
 
-def drag_weight(tp: TerrainParams, pos: jax.Array, radius: jax.Array) -> jax.Array:
-    """Mud drag weight [n] of parts at pos [n, 3] with lowest point pos_z - radius: mud region x
-    immersion (smooth over 1 cm around the mud surface at z = mud_depth)."""
-    immersed = jax.nn.sigmoid((tp.mud_depth - (pos[:, 2] - radius)) / 0.01)
-    return mud_weight(tp, pos[:, 1]) * immersed
+def point_jacobians(cdof: jax.Array, subtree_com: jax.Array, chain: np.ndarray, root: int, points):
+    """Translational Jacobians [n, 3, nv] of points [n, 3]; chain [n, nv] marks the dofs that
+    move each point's body (its ancestors' dofs)."""
+    offset = points - subtree_com[root]  # [n, 3]
+    jp = cdof[None, :, 3:] + jnp.cross(cdof[None, :, :3], offset[:, None, :])  # [n, nv, 3]
+    return jnp.swapaxes(jp * jnp.asarray(chain, cdof.dtype)[:, :, None], 1, 2)
 
 
-def mud_forces(tp: TerrainParams, data, idx, link_radius: float, foot_radius: float) -> jax.Array:
-    """Mud resistive forces as `xfrc_applied` [nbody, 6] (force, torque about the body COM).
+def mud_forces(tp: TerrainParams, model, data, idx, sim_dt: float, link_radius: float, foot_radius: float):
+    """Mud resistance as `xfrc_applied` [nbody, 6] (force, torque about the body COM) [N, N m].
 
-    Body links: F = -w (B_t v_t + B_n v_n + B_n v_z), with v_t along the link's long axis, v_n
-    across it in the horizontal plane. Feet: F = -w B_foot v. w = `drag_weight` at the geom.
+    Per part: a damping tensor D = s(y) immersion (B_t t t^T + B_n (n n^T + z z^T)) on the body
+    links' belly geoms (t along the link, n across it, z vertical) and s(y) immersion B_foot I on
+    the feet. The forces on all n parts are solved together, F = -(I + h D A)^-1 D v over the
+    stacked [3 n] velocities v = J qvel, with A = J M^-1 J^T the parts' inverse effective mass
+    [1/kg] and h the simulation step: the force of the implicit (backward-Euler) drag law on the
+    unconstrained robot, stable for any D (an explicit -D v blew up above ~60 N s/m on a foot).
     Args:
       tp: this env's terrain.
-      data: mjx.Data (or any object with geom_xpos, geom_xmat, cvel, subtree_com, xipos).
+      model: mjx.Model.
+      data: mjx.Data (after a step: kinematics, cdof and the mass matrix of its positions).
       idx: robot.Indices.
+      sim_dt: simulation step h [s].
     """
     nbody = data.cvel.shape[0]
     belly, feet = idx.belly_geoms, idx.foot_geoms
-    # Body links.
-    p_b = data.geom_xpos[belly]
-    v_b = point_velocity(data.cvel, data.subtree_com, idx.link_bodies, idx.root_body, p_b)
+    geoms = np.concatenate([belly, feet])
+    bodies = np.concatenate([idx.link_bodies, idx.limb_bodies])
+    pts = data.geom_xpos[geoms]
+    J = point_jacobians(data.cdof, data.subtree_com, idx.point_chain, idx.root_body, pts)  # [n, 3, nv]
+    # Velocity from the current qvel (data.cvel is from the forward pass before the last
+    # integration, one step old: a lagged velocity in a stiff damping loop is unstable).
+    v = jnp.einsum("nav,v->na", J, data.qvel)
+    # Damping tensors [n, 3, 3].
     axis = data.geom_xmat[belly][:, :, 2]  # capsule axis = the link's lateral direction (world)
     lateral = axis.at[:, 2].set(0.0)
     lateral = lateral / jnp.maximum(jnp.linalg.norm(lateral, axis=-1, keepdims=True), 1e-6)
     ez = jnp.array([0.0, 0.0, 1.0])
     along = jnp.cross(ez, lateral)  # the link's long axis in the horizontal plane
-    vn = jnp.sum(v_b * lateral, -1, keepdims=True) * lateral
-    vt = jnp.sum(v_b * along, -1, keepdims=True) * along
-    vz = v_b[:, 2:3] * ez
-    w_b = drag_weight(tp, p_b, link_radius)[:, None]
-    f_b = -w_b * (tp.mud_drag_tangential * vt + tp.mud_drag_normal * (vn + vz))
-    # Feet.
-    p_f = data.geom_xpos[feet]
-    v_f = point_velocity(data.cvel, data.subtree_com, idx.limb_bodies, idx.root_body, p_f)
-    f_f = -drag_weight(tp, p_f, foot_radius)[:, None] * tp.mud_drag_foot * v_f
-    bodies = np.concatenate([idx.link_bodies, idx.limb_bodies])
-    pts = jnp.concatenate([p_b, p_f])
-    forces = jnp.concatenate([f_b, f_f])
+    outer = lambda a: a[:, :, None] * a[:, None, :]  # noqa: E731
+    d_link = tp.mud_drag_tangential * outer(along) + tp.mud_drag_normal * (outer(lateral) + outer(ez[None]))
+    d_foot = jnp.broadcast_to(tp.mud_drag_foot * jnp.eye(3), (len(feet), 3, 3))
+    w = mud_weight(tp, pts[:, 1]) * jnp.concatenate(
+        [immersion(pts[: len(belly), 2], link_radius), immersion(pts[len(belly) :, 2], foot_radius)]
+    )
+    D = w[:, None, None] * jnp.concatenate([d_link, d_foot])
+    # Implicit-equivalent forces of all parts together: F = -(I + h D A)^-1 D v over the stacked
+    # [3 n] point velocities, with A = J M^-1 J^T [3 n, 3 n] (parts on one robot push each other).
+    n = len(geoms)
+    Jall = J.reshape(3 * n, -1)  # [3 n, nv]
+    M = mjx.full_m(model, data)  # [nv, nv]
+    A = Jall @ jnp.linalg.solve(M, Jall.T)  # [3 n, 3 n] inverse effective mass [1/kg]
+    Dall = (D[:, :, None, :] * jnp.eye(n, dtype=D.dtype)[:, None, :, None]).reshape(
+        3 * n, 3 * n
+    )  # block diag
+    lhs = jnp.eye(3 * n) + sim_dt * Dall @ A
+    forces = -jnp.linalg.solve(lhs, Dall @ v.reshape(-1)).reshape(n, 3)
     torques = jnp.cross(pts - data.xipos[bodies], forces)
     xfrc = jnp.zeros((nbody, 6), forces.dtype)
     return xfrc.at[bodies, :3].add(forces).at[bodies, 3:].add(torques)

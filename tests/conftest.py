@@ -17,7 +17,11 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 import salamander_mjx as sm  # noqa: E402
 
-SMALL = ["sim.ctrl_dt=0.02", "task.reset_phase_noise=0"]  # 4 substeps per env step; one deterministic start
+SMALL = [
+    "sim.ctrl_dt=0.02",
+    "task.reset_phase_noise=0",
+    "task.reset_limb_jitter=0",
+]  # 4 substeps per env step; one deterministic start
 
 
 @pytest.fixture(scope="session")

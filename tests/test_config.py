@@ -131,9 +131,15 @@ def test_default_is_the_dataclass_defaults():
         "ddpg.anchor_ground_factor",
         "train.reset_y_max",
         "robot.limb_motor_damping",
+        "terrain.mud_limb_damping",
+        "terrain.mud_stiffness",
+        "terrain.mud_damping",
+        "terrain.ground_stiffness",
+        "terrain.ground_damping",
     ],
 )
 def test_removed_options_are_refused_by_name(key):
-    """Options measured not to help were removed (docs/learning.md keeps their measurements)."""
+    """Options measured not to help, or replaced by the mud course v2 (docs/terrain.md), were removed
+    (docs/learning.md keeps their measurements)."""
     with pytest.raises(ConfigError, match=f"unknown config key {key.split('.')[0]}.'{key.split('.')[1]}'"):
         sm.load_config("default", [f"{key}=1"])

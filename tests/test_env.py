@@ -168,15 +168,17 @@ def test_a_girdle_thrown_across_the_course_is_an_exploding_state(small_env, batc
 def test_terrain_properties_change_smoothly_along_course(small_env):
     tp = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain)
     y = jnp.linspace(1.0, 3.0, 2001)
-    fr, sr = sm.terrain.contact_properties(tp, y)
+    fr, margin = sm.terrain.contact_properties(tp, y)
     jumps = np.abs(np.diff(np.asarray(fr[:, 0])))
     assert jumps.max() < 0.01  # no step in friction over 1 mm
+    assert np.abs(np.diff(np.asarray(margin))).max() < 1e-4  # no step in the bottom over 1 mm
     assert float(fr[0, 0]) > 0.99 and abs(float(fr[-1, 0]) - 0.3) < 1e-3
-    assert float(-sr[0, 0]) > float(-sr[-1, 0])  # mud is softer
+    assert abs(float(margin[0])) < 1e-5  # firm ground at the surface
+    np.testing.assert_allclose(float(margin[-1]), -tp.mud_depth, rtol=1e-3)  # the mud's bottom
 
 
 def test_sinkage_is_deeper_in_mud(small_env):
-    """At rest, the robot sits lower in soft mud than on firm ground (real soft contact)."""
+    """At rest, the robot stands on the surface on firm ground and on the mud's bottom in mud."""
     step = jax.jit(small_env.step)
     heights = []
     for start in (100.0, -100.0):  # all ground, all mud
@@ -190,8 +192,9 @@ def test_sinkage_is_deeper_in_mud(small_env):
         z = np.asarray(s.pipeline_state.geom_xpos[small_env.idx.contact_geoms, 2])
         radius = small_env.mj_model.geom_size[small_env.idx.contact_geoms, 0]
         heights.append(float((z - radius).min()))  # lowest point of the robot: < 0 is sinkage
-    assert heights[0] > -0.003, heights  # firm ground: millimetres
-    assert heights[1] < heights[0] - 0.015, heights  # mud: centimetres
+    assert heights[0] > -0.002, heights  # firm ground: millimetres
+    depth = small_env.cfg.terrain.mud_depth
+    assert abs(heights[1] + depth) < 0.002, heights  # mud: on its bottom, mud_depth down
 
 
 def test_reset_phase_noise_draws_a_new_start_from_the_env_key():
@@ -206,7 +209,11 @@ def test_reset_phase_noise_draws_a_new_start_from_the_env_key():
     again = env.reset(a.info["rng"])  # what an auto-reset of this env draws next
     assert np.abs(np.asarray(again.info["cpg"].phase - a.info["cpg"].phase)).max() > 0.1
     np.testing.assert_array_equal(a.info["cpg"].amplitude, 0.0)
-    np.testing.assert_array_equal(a.pipeline_state.qpos, c.pipeline_state.qpos)
+    idx = env.idx  # body joints straight; each limb at the angle of its oscillator's phase
+    np.testing.assert_array_equal(a.pipeline_state.qpos[idx.body_qpos], c.pipeline_state.qpos[idx.body_qpos])
+    for s in (a, c):
+        q = np.asarray(s.pipeline_state.qpos[idx.limb_qpos])
+        np.testing.assert_allclose(np.cos(q - np.asarray(s.info["cpg"].phase[16:20])), 1.0, atol=1e-6)
     ph = np.asarray(a.info["cpg"].phase)
     assert ((ph >= 0) & (ph < 2 * np.pi)).all()
 
@@ -235,7 +242,13 @@ def test_outcome_is_set_once_by_the_env(small_env, batched_step, batched_reset):
     assert np.all(np.asarray(s1.done) == 0.0)
     e = sm.make_env(
         sm.load_config(
-            "default", ["sim.ctrl_dt=0.1", "task.reset_phase_noise=0", "task.episode_length_s=0.1"]
+            "default",
+            [
+                "sim.ctrl_dt=0.1",
+                "task.reset_phase_noise=0",
+                "task.reset_limb_jitter=0",
+                "task.episode_length_s=0.1",
+            ],
         )
     )
     out = jax.jit(jax.vmap(e.step))(jax.vmap(e.reset)(jax.random.split(jax.random.PRNGKey(0), N)), a)
@@ -248,6 +261,7 @@ def test_outcome_is_set_once_by_the_env(small_env, batched_step, batched_reset):
             [
                 "task.target_distance=0.1",
                 "task.reset_phase_noise=0",
+                "task.reset_limb_jitter=0",
                 "sim.ctrl_dt=0.1",
                 "terrain.mud_start=100",
                 "terrain.mud_end=200",

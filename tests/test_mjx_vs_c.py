@@ -1,11 +1,10 @@
 """MJX against C MuJoCo: one step from states sampled along a C trajectory, on ground and in mud.
 
-Both simulators get the same position-dependent contact properties, limb damping and mud forces
-(computed by salamander_mjx.terrain from the C state). Both solvers run converged (iterations 50)
+Both simulators get the same position-dependent contact properties (friction, the mud's negative
+margin) and mud forces (computed by salamander_mjx.terrain from the C state). Both solvers run converged (iterations 50)
 so that the comparison tests the model, not two different partial solves.
 """
 
-import types
 
 import jax
 import jax.numpy as jnp
@@ -15,7 +14,6 @@ import pytest
 from mujoco import mjx
 
 import salamander_mjx as sm
-from salamander_mjx import constants as C
 from salamander_mjx import robot, terrain
 
 _QPOS_TOL = 2e-4  # [m, rad] one 5 ms step, float32 MJX vs float64 C
@@ -36,24 +34,17 @@ def setup():
 
 
 def _terrain_model(env, tp, m, d):
-    """Apply the terrain's contact properties and limb damping of pose `d` to C model `m`."""
+    """Apply the terrain's contact friction and margin of pose `d` to C model `m`."""
     idx = env.idx
-    fr, sr = terrain.contact_properties(tp, jnp.asarray(d.geom_xpos[idx.contact_geoms, 1]))
+    fr, margin = terrain.contact_properties(tp, jnp.asarray(d.geom_xpos[idx.contact_geoms, 1]))
     m.geom_friction[idx.contact_geoms] = np.asarray(fr)
-    m.geom_solref[idx.contact_geoms] = np.asarray(sr)
-    w = terrain.drag_weight(tp, jnp.asarray(d.geom_xpos[idx.foot_geoms]), C.FOOT_RADIUS)
-    m.dof_damping[idx.limb_dof] = env.mj_model.dof_damping[idx.limb_dof] + np.asarray(w * tp.mud_limb_damping)
+    m.geom_margin[idx.contact_geoms] = np.asarray(margin)
 
 
-def _mud_forces(env, tp, d):
-    view = types.SimpleNamespace(
-        geom_xpos=jnp.asarray(d.geom_xpos),
-        geom_xmat=jnp.asarray(d.geom_xmat.reshape(-1, 3, 3)),
-        cvel=jnp.asarray(d.cvel),
-        subtree_com=jnp.asarray(d.subtree_com),
-        xipos=jnp.asarray(d.xipos),
-    )
-    return np.asarray(env.mud_forces(tp, view), np.float64)
+def _mud_forces(env, tp, m, d):
+    """The env's mud forces for C state `d` (its kinematics and mass matrix, as MJX data)."""
+    mujoco.mj_forward(m, d)
+    return np.asarray(env.mud_forces(tp, mjx.put_data(m, d)), np.float64)
 
 
 def _saturated(m, d) -> bool:
@@ -78,11 +69,10 @@ def test_one_step_matches_c(setup, surface):
     worst_q, worst_v, n_checked = 0.0, 0.0, 0
     for k in range(len(t) - 1):
         q = d.qpos[env.idx.limb_qpos]
-        d.ctrl[:] = np.concatenate(
-            [sp[k + 1, :6], q + (np.mod(sp[k + 1, 6:] - q + np.pi, 2 * np.pi) - np.pi)]
-        )
+        lag = np.asarray(sm.env.limb_lag(jnp.asarray(np.mod(sp[k + 1, 6:], 2 * np.pi)), jnp.asarray(q)))
+        d.ctrl[:] = np.concatenate([sp[k + 1, :6], q + np.maximum(lag, 0.0)])
         _terrain_model(env, tp, m, d)
-        d.xfrc_applied[:] = _mud_forces(env, tp, d)
+        d.xfrc_applied[:] = _mud_forces(env, tp, m, d)
         if k % 25 == 0 and k > 0 and not _saturated(m, d):
             mx = mjx.put_model(m)
             dx = mjx.make_data(mx).replace(

@@ -119,7 +119,7 @@ def test_cli_writes_csv_and_plots(tmp_path):
             "0.2",
             "sim.ctrl_dt=0.02",
             "grid.mud_friction=0.1:0.9:2",
-            "grid.mud_limb_damping=1,5",
+            "grid.mud_drag_foot=30,90",
         ],
         capture_output=True,
         text=True,
@@ -131,11 +131,11 @@ def test_cli_writes_csv_and_plots(tmp_path):
     import pandas as pd
 
     df = pd.read_csv(out / "sweep.csv")
-    assert len(df) == 4 and {"mud_friction", "mud_limb_damping", "progress"} <= set(df.columns)
+    assert len(df) == 4 and {"mud_friction", "mud_drag_foot", "progress"} <= set(df.columns)
     for f in (
         "speed_vs_mud_friction.png",
-        "speed_vs_mud_limb_damping.png",
-        "heatmap_mud_friction_mud_limb_damping.png",
+        "speed_vs_mud_drag_foot.png",
+        "heatmap_mud_friction_mud_drag_foot.png",
     ):
         assert (out / f).stat().st_size > 1000, f
 
