@@ -19,7 +19,8 @@ from PAPER_GROUND in the mud and runs each of those 52 gaits (and PAPER_GROUND) 
 single directions help in this mud. Writes <out>/mud_sensitivity.json and .png.
 
 --drives D1,D2,... instead runs PAPER_GROUND alone, the Table 1 switch (PAPER_GROUND -> PAPER_MUD)
-and PAPER_GROUND with only the drive changed to each Di in the mud, --repeats R episodes each from the same R starts (paired, one batch), and
+and PAPER_GROUND with only the drive changed to each Di in the mud, --repeats R episodes each
+from the same R starts (paired, one batch), and
 reports every outcome (reached, left sideways, behind, exploded, time limit) and the fraction of
 episodes in which the robot turned upside down: how far a drive-only adaptation can go on this
 course, and what it loses the rest to. Writes <out>/mud_drives.json and .png.

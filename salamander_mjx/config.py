@@ -158,14 +158,15 @@ class TaskConfig:
                      choices=("progress", "eq11"))
     episode_length_s: float = _f(60.0, "time limit of an episode (truncation, not termination) [s]", 0.1, 1e5)
     reset_phase_noise: float = _f(3.1416,
-                                  "each body oscillator's initial phase is shifted by U(-this, this) at every "
-                                  "reset, and the four limb oscillators by one common U(-this, this), drawn from "
-                                  "the env's key (pi: uniform, every episode differs; 0: one deterministic "
-                                  "start) [rad]", 0.0, 3.1416)
+                                  "each body oscillator's initial phase is shifted by U(-this, this) "
+                                  "at every reset, drawn from the env's key (pi: uniform, every episode "
+                                  "differs; 0: one deterministic start); when > 0 the limbs' trot "
+                                  "pattern is also turned a quarter turn either way at random, so the "
+                                  "robot starts on its belly with its limbs sprawled [rad]", 0.0, 3.1416)
     reset_limb_jitter: float = _f(0.3,
-                                  "each limb oscillator's initial phase also differs from the trot pattern (LF "
-                                  "and RH in phase, RF and LH opposite) by U(-this, this) [rad]: limbs at "
-                                  "independent random angles levered 2 in 256 robots over in the first second",
+                                  "each limb oscillator's initial phase differs from that trot pattern by "
+                                  "U(-this, this) [rad] (independent random limb phases levered 2 robots in "
+                                  "256 over in the first second; a random common phase, 1 in 256)",
                                   0.0, 3.1416)
     max_speed: float = _f(50.0,
                           "any |qvel| above this, in any substep, counts as an exploding state "
@@ -342,7 +343,8 @@ def _cross_checks(cfg: Config) -> None:
     if t.contact_damping > limit:
         raise ConfigError(
             f"terrain.contact_damping={t.contact_damping!r}: over-corrects the contact velocity in one "
-            f"step of sim.sim_dt={s.sim_dt!r} (h x b x dmax = {s.sim_dt * t.contact_damping * SOLIMP_DMAX:.2f} "
+            f"step of sim.sim_dt={s.sim_dt!r} "
+            f"(h x b x dmax = {s.sim_dt * t.contact_damping * SOLIMP_DMAX:.2f} "
             f"> 1); allowed: at most {limit:.1f} at this sim_dt"
         )
     if cfg.ddpg.batch_size > cfg.ddpg.replay_capacity:

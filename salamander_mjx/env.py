@@ -190,14 +190,14 @@ class SalamanderEnv(Env):
         cs = cpg.initial_state()
         t = self.cfg.task
         if t.reset_phase_noise > 0 or t.reset_limb_jitter > 0:
-            # Amplitudes start at 0, so a shifted phase moves no body joint at t = 0; the limbs keep
-            # the trot pattern of `cpg.initial_state` up to a jitter and share one random shift.
-            k_body, k_limbs, k_jitter = jax.random.split(k_phase, 3)
+            # Amplitudes start at 0, so a shifted phase moves no body joint at t = 0. The limbs keep
+            # the trot pattern of `cpg.initial_state`, turned by a quarter turn either way (the
+            # robot rests on its belly with its limbs sprawled), up to a jitter each.
+            k_body, k_side, k_jitter = jax.random.split(k_phase, 3)
             noise, jitter = t.reset_phase_noise, t.reset_limb_jitter
             body = jax.random.uniform(k_body, (cpg.N_BODY_OSC,), jnp.float32, -noise, noise)
-            limbs = jax.random.uniform(k_limbs, (), jnp.float32, -noise, noise) + jax.random.uniform(
-                k_jitter, (cpg.N_LIMB_OSC,), jnp.float32, -jitter, jitter
-            )
+            side = jnp.where(jax.random.bernoulli(k_side), 0.5, -0.5) * jnp.pi * (noise > 0)
+            limbs = side + jax.random.uniform(k_jitter, (cpg.N_LIMB_OSC,), jnp.float32, -jitter, jitter)
             cs = cs._replace(phase=jnp.mod(cs.phase + jnp.concatenate([body, limbs]), 2.0 * jnp.pi))
         data = self._start_pose(cs)
         xy = self._girdle_xy(data)
@@ -291,7 +291,8 @@ class SalamanderEnv(Env):
         # An explosion can pass within one control step (measured: a girdle thrown 16 m in 1 s,
         # back to moderate speeds by the step's end), so the guard uses the peak over substeps.
         bad = bad | ~(peak_speed[0] <= self.cfg.task.max_speed)
-        bad = bad | ~(peak_speed[1] <= self.cfg.task.max_girdle_speed)
+        bad = bad | ~(peak_speed[1] <= self.cfg.task.max_girdle_speed)  # in any substep,
+        bad = bad | ~(jnp.linalg.norm(vel) <= self.cfg.task.max_girdle_speed)  # or over the whole step
         t = self.cfg.task
         reached = xy[1] >= t.target_distance
         left_side = jnp.abs(xy[0]) > t.course_half_width

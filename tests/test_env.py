@@ -29,7 +29,8 @@ def test_api_sizes_and_registration(small_env):
 
 def test_shapes_finite_and_four_mud_frictions_in_one_call(small_env, batched_step, batched_reset):
     mu = np.array([0.05, 0.3, 0.8, 1.5])
-    s = _reset(small_env, batched_reset, mud_friction=mu, mud_start=np.full(N, -10.0))
+    # Shallow mud (5 mm): the feet reach its bottom, where the friction acts, within the 0.5 s.
+    s = _reset(small_env, batched_reset, mud_friction=mu, mud_start=np.full(N, -10.0), mud_depth=0.005)
     a = _actions()
     for _ in range(25):
         s = batched_step(s, a)
@@ -171,14 +172,16 @@ def test_terrain_properties_change_smoothly_along_course(small_env):
     fr, margin = sm.terrain.contact_properties(tp, y)
     jumps = np.abs(np.diff(np.asarray(fr[:, 0])))
     assert jumps.max() < 0.01  # no step in friction over 1 mm
-    assert np.abs(np.diff(np.asarray(margin))).max() < 1e-4  # no step in the bottom over 1 mm
+    steepest = float(tp.mud_depth / (4 * tp.transition_width)) * 1e-3  # the sigmoid's slope x 1 mm
+    assert np.abs(np.diff(np.asarray(margin))).max() < 1.01 * steepest  # no step in the bottom
     assert float(fr[0, 0]) > 0.99 and abs(float(fr[-1, 0]) - 0.3) < 1e-3
     assert abs(float(margin[0])) < 1e-5  # firm ground at the surface
     np.testing.assert_allclose(float(margin[-1]), -tp.mud_depth, rtol=1e-3)  # the mud's bottom
 
 
 def test_sinkage_is_deeper_in_mud(small_env):
-    """At rest, the robot stands on the surface on firm ground and on the mud's bottom in mud."""
+    """At rest, the robot stands on the surface on firm ground; in mud it sinks centimetres into
+    it (slowly: the mud's vertical resistance carries it) and never below the mud's bottom."""
     step = jax.jit(small_env.step)
     heights = []
     for start in (100.0, -100.0):  # all ground, all mud
@@ -194,7 +197,7 @@ def test_sinkage_is_deeper_in_mud(small_env):
         heights.append(float((z - radius).min()))  # lowest point of the robot: < 0 is sinkage
     assert heights[0] > -0.002, heights  # firm ground: millimetres
     depth = small_env.cfg.terrain.mud_depth
-    assert abs(heights[1] + depth) < 0.002, heights  # mud: on its bottom, mud_depth down
+    assert -depth - 0.002 < heights[1] < heights[0] - 0.02, heights  # mud: centimetres, above the bottom
 
 
 def test_reset_phase_noise_draws_a_new_start_from_the_env_key():
@@ -286,7 +289,7 @@ def test_reset_done_restarts_finished_envs_only(small_env, batched_step, batched
         s = batched_step(s, _actions())
     s = s.replace(done=jnp.array([0.0, 1.0, 0.0, 1.0]))
     r = jax.jit(jax.vmap(small_env.reset_done))(s)
-    fresh = jax.vmap(small_env.reset)(s.info["rng"], s.info["terrain"])
+    fresh = jax.jit(jax.vmap(small_env.reset))(s.info["rng"], s.info["terrain"])
     for x, y, f in zip(jax.tree.leaves(r), jax.tree.leaves(s), jax.tree.leaves(fresh)):
         x, y, f = np.asarray(x), np.asarray(y), np.asarray(f)
         np.testing.assert_array_equal(x[[0, 2]], y[[0, 2]])

@@ -1,10 +1,9 @@
 """MJX against C MuJoCo: one step from states sampled along a C trajectory, on ground and in mud.
 
 Both simulators get the same position-dependent contact properties (friction, the mud's negative
-margin) and mud forces (computed by salamander_mjx.terrain from the C state). Both solvers run converged (iterations 50)
-so that the comparison tests the model, not two different partial solves.
+margin) and mud forces (computed by salamander_mjx.terrain from the C state). Both solvers run
+converged (iterations 50) so that the comparison tests the model, not two different partial solves.
 """
-
 
 import jax
 import jax.numpy as jnp

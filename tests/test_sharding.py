@@ -14,7 +14,9 @@ SCRIPT = textwrap.dedent("""
     # One deterministic start: from random CPG phases the first steps are violent enough that
     # float32 rounding differences between the two compiled programs grow past 1e-6 in 10 steps
     # (measured 3.6e-6 in one qpos entry); that is chaos, not a sharding error.
-    cfg = sm.load_config("default", ["sim.ctrl_dt=0.02", "task.reset_phase_noise=0", "task.reset_limb_jitter=0"])
+    cfg = sm.load_config(
+        "default", ["sim.ctrl_dt=0.02", "task.reset_phase_noise=0", "task.reset_limb_jitter=0"]
+    )
     env = sm.make_env(cfg)
     n = 4
     tp = sm.terrain.TerrainParams.from_config(cfg.terrain).batched(n, mud_friction=np.linspace(0.1, 1.0, n),

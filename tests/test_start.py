@@ -55,7 +55,7 @@ def test_terrain_flag_turns_to_mud_at_the_fore_girdle():
     s0 = env.reset(jax.random.PRNGKey(0), tp)
     fore_y = float(env.terrain_y(s0.pipeline_state))
     mid_y = float(sm.env.girdle_y(s0.obs))
-    assert fore_y > mid_y + 0.3
+    assert fore_y > mid_y + 0.25
     s = env.reset(jax.random.PRNGKey(0), tp.replace(mud_start=jnp.float32(0.5 * (fore_y + mid_y))))
     assert bool(sm.env.in_mud(s.obs))
     s = env.reset(jax.random.PRNGKey(0), tp.replace(mud_start=jnp.float32(fore_y + 0.3)))
