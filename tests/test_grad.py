@@ -10,9 +10,22 @@ import salamander_mjx as sm
 def test_grad_of_progress_wrt_cpg_params_and_mud_friction():
     # Differentiable mode: one solver iteration (MJX's while_loop is not reverse-differentiable)
     # and pyramidal cones (the elliptic cone's norm has a NaN gradient at zero slip).
-    cfg = sm.load_config("default", ["sim.iterations=1", "sim.cone=pyramidal", "sim.ctrl_dt=0.01"])
+    cfg = sm.load_config(
+        "default",
+        [
+            "sim.iterations=1",
+            "sim.cone=pyramidal",
+            "sim.ctrl_dt=0.01",
+            "task.reset_phase_noise=0",
+            "task.reset_limb_jitter=0",
+        ],
+    )
     env = sm.make_env(cfg)
-    base = sm.terrain.TerrainParams.from_config(cfg.terrain).replace(mud_start=jnp.float32(-10.0))
+    # Shallow mud (5 mm): the feet stand on its bottom, where the mud friction acts, within 0.1 s
+    # (in the default 10 cm mud the mud's resistance still carries them then).
+    base = sm.terrain.TerrainParams.from_config(cfg.terrain).replace(
+        mud_start=jnp.float32(-10.0), mud_depth=jnp.float32(0.005)
+    )
 
     def progress(params, mud_friction):
         tp = base.replace(mud_friction=mud_friction)
