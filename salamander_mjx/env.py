@@ -356,7 +356,7 @@ class SalamanderEnv(Env):
         dt = self.cfg.sim.sim_dt
         cs = cpg.step(u, cs, dt, self.cfg.cpg.integrator)
         model = terrain.apply_to_model(self.mjx_model, tp, self.idx, data.geom_xpos)
-        data = data.replace(ctrl=self.servo_targets(u, cs, data.qpos), xfrc_applied=self.mud_forces(tp, data))
+        data = data.replace(ctrl=self.servo_targets(u, cs, data.qpos), qfrc_applied=self.mud_forces(tp, data))
         return mjx.step(model, data), cs
 
     def integrate(self, u, tp, data, cs, n: int):
@@ -391,7 +391,7 @@ class SalamanderEnv(Env):
         return jnp.concatenate([cpg.body_setpoints(u, cs), q_limb + jnp.maximum(lag, 0.0)])
 
     def mud_forces(self, tp: terrain.TerrainParams, data) -> jax.Array:
-        """Mud resistance as xfrc_applied [nbody, 6] for the current kinematics of `data`."""
+        """Mud resistance as qfrc_applied [nv] for the current state of `data`."""
         return terrain.mud_forces(
             tp, self.mjx_model, data, self.idx, self.cfg.sim.sim_dt, C.LINK_HALF_HEIGHT, C.FOOT_RADIUS
         )

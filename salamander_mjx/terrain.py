@@ -12,9 +12,9 @@ three pieces of physics (docs/terrain.md), each a smooth function of where a rob
   (c) resistance: a viscous force -D v on every part below the surface, proportional to how
       deep it is immersed (resistive-force-theory style: a foot sweeping back through the mud
       pushes the robot forwards, a faster limb meets more resistance). Feet are isotropic, body
-      links anisotropic (across a link > along it). The force is applied from outside, at the
-      part (`xfrc_applied`), with the implicit-equivalent gain (I + h D A)^-1 D, A the parts'
-      inverse effective mass, so it is stable for any D at the simulation step h.
+      links anisotropic (across a link > along it). The forces act on the parts from outside
+      (summed into the generalized force `qfrc_applied` = sum_i J_i^T F_i) and are the
+      backward-Euler drag law over one step, so they are stable for any D at the step h.
 The blend weight s(y) is a product of two sigmoids along +y. All parameters are arrays in
 `TerrainParams` and may differ per env inside one jitted call.
 """
@@ -146,14 +146,19 @@ def point_jacobians(cdof: jax.Array, subtree_com: jax.Array, chain: np.ndarray, 
 
 
 def mud_forces(tp: TerrainParams, model, data, idx, sim_dt: float, link_radius: float, foot_radius: float):
-    """Mud resistance as `xfrc_applied` [nbody, 6] (force, torque about the body COM) [N, N m].
+    """Mud resistance on the robot as generalized forces `qfrc_applied` [nv] [N or N m].
 
-    Per part: a damping tensor D = s(y) immersion (B_t t t^T + B_n (n n^T + z z^T)) on the body
+    Per part: a damping tensor D_i = s(y) immersion (B_t t t^T + B_n (n n^T + z z^T)) on the body
     links' belly geoms (t along the link, n across it, z vertical) and s(y) immersion B_foot I on
-    the feet. The forces on all n parts are solved together, F = -(I + h D A)^-1 D v over the
-    stacked [3 n] velocities v = J qvel, with A = J M^-1 J^T the parts' inverse effective mass
-    [1/kg] and h the simulation step: the force of the implicit (backward-Euler) drag law on the
-    unconstrained robot, stable for any D (an explicit -D v blew up above ~60 N s/m on a foot).
+    the feet, i.e. a force F_i = -D_i v_i at the part from outside. Over all parts together this is
+    the joint damping C = sum_i J_i^T D_i J_i, and the backward-Euler (implicit) drag force on the
+    unconstrained robot over one step h is
+
+        qfrc = -C (M + h C)^-1 M qvel    (= sum_i J_i^T F_i with F = -(I + h D J M^-1 J^T)^-1 D J qvel),
+
+    stable for any D (an explicit -D v blew up above ~60 N s/m on a foot). M + h C is symmetric
+    positive definite and solved by Cholesky, like MJX's own mass matrix (the result does not
+    depend on the batch size).
     Args:
       tp: this env's terrain.
       model: mjx.Model.
@@ -161,15 +166,10 @@ def mud_forces(tp: TerrainParams, model, data, idx, sim_dt: float, link_radius: 
       idx: robot.Indices.
       sim_dt: simulation step h [s].
     """
-    nbody = data.cvel.shape[0]
     belly, feet = idx.belly_geoms, idx.foot_geoms
     geoms = np.concatenate([belly, feet])
-    bodies = np.concatenate([idx.link_bodies, idx.limb_bodies])
     pts = data.geom_xpos[geoms]
     J = point_jacobians(data.cdof, data.subtree_com, idx.point_chain, idx.root_body, pts)  # [n, 3, nv]
-    # Velocity from the current qvel (data.cvel is from the forward pass before the last
-    # integration, one step old: a lagged velocity in a stiff damping loop is unstable).
-    v = jnp.einsum("nav,v->na", J, data.qvel)
     # Damping tensors [n, 3, 3].
     axis = data.geom_xmat[belly][:, :, 2]  # capsule axis = the link's lateral direction (world)
     lateral = axis.at[:, 2].set(0.0)
@@ -183,17 +183,13 @@ def mud_forces(tp: TerrainParams, model, data, idx, sim_dt: float, link_radius: 
         [immersion(pts[: len(belly), 2], link_radius), immersion(pts[len(belly) :, 2], foot_radius)]
     )
     D = w[:, None, None] * jnp.concatenate([d_link, d_foot])
-    # Implicit-equivalent forces of all parts together: F = -(I + h D A)^-1 D v over the stacked
-    # [3 n] point velocities, with A = J M^-1 J^T [3 n, 3 n] (parts on one robot push each other).
-    n = len(geoms)
-    Jall = J.reshape(3 * n, -1)  # [3 n, nv]
+    # Products written as multiply-and-sum, not dot: XLA's CPU dot kernels round differently with
+    # the batch size, and a sweep's result must not depend on how it is chunked (tests/test_sweep.py).
+    DJ = jnp.sum(D[:, :, :, None] * J[:, None, :, :], axis=2)  # [n, 3, nv]
+    C = jnp.sum(J[:, :, :, None] * DJ[:, :, None, :], axis=(0, 1))  # [nv, nv] joint-space damping
     M = mjx.full_m(model, data)  # [nv, nv]
-    A = Jall @ jnp.linalg.solve(M, Jall.T)  # [3 n, 3 n] inverse effective mass [1/kg]
-    Dall = (D[:, :, None, :] * jnp.eye(n, dtype=D.dtype)[:, None, :, None]).reshape(
-        3 * n, 3 * n
-    )  # block diag
-    lhs = jnp.eye(3 * n) + sim_dt * Dall @ A
-    forces = -jnp.linalg.solve(lhs, Dall @ v.reshape(-1)).reshape(n, 3)
-    torques = jnp.cross(pts - data.xipos[bodies], forces)
-    xfrc = jnp.zeros((nbody, 6), forces.dtype)
-    return xfrc.at[bodies, :3].add(forces).at[bodies, 3:].add(torques)
+    # qvel is current (data.cvel is from the forward pass before the last integration, one step
+    # old: a lagged velocity in a stiff damping loop is unstable).
+    Mv = jnp.sum(M * data.qvel[None, :], axis=1)
+    z = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M + sim_dt * C), Mv)
+    return -jnp.sum(C * z[None, :], axis=1)

@@ -71,14 +71,14 @@ def test_one_step_matches_c(setup, surface):
         lag = np.asarray(sm.env.limb_lag(jnp.asarray(np.mod(sp[k + 1, 6:], 2 * np.pi)), jnp.asarray(q)))
         d.ctrl[:] = np.concatenate([sp[k + 1, :6], q + np.maximum(lag, 0.0)])
         _terrain_model(env, tp, m, d)
-        d.xfrc_applied[:] = _mud_forces(env, tp, m, d)
+        d.qfrc_applied[:] = _mud_forces(env, tp, m, d)
         if k % 25 == 0 and k > 0 and not _saturated(m, d):
             mx = mjx.put_model(m)
             dx = mjx.make_data(mx).replace(
                 qpos=jnp.asarray(d.qpos, jnp.float32),
                 qvel=jnp.asarray(d.qvel, jnp.float32),
                 ctrl=jnp.asarray(d.ctrl, jnp.float32),
-                xfrc_applied=jnp.asarray(d.xfrc_applied, jnp.float32),
+                qfrc_applied=jnp.asarray(d.qfrc_applied, jnp.float32),
                 qacc_warmstart=jnp.asarray(d.qacc_warmstart, jnp.float32),
             )
             out = step(mx, dx)

@@ -79,7 +79,8 @@ def test_drives_mode_reports_every_outcome_and_refuses_bad_drives(tmp_path):
     p = _search("--drives", "3.3,3.6", "--repeats", "2", "--out", str(tmp_path), *TINY)
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads((tmp_path / "mud_drives.json").read_text())
-    assert [g["mud_drive"] for g in res["gaits"]] == [None, 3.3, 3.6]
+    assert [g["mud_drive"] for g in res["gaits"]] == [None, None, 3.3, 3.6]  # + the Table 1 switch
+    assert [g["gait"] for g in res["gaits"]][:2] == ["PAPER_GROUND", "PAPER_GROUND->PAPER_MUD"]
     for g in res["gaits"]:
         assert sum(g["outcome"].values()) == pytest.approx(1.0) and 0.0 <= g["flipped_rate"] <= 1.0
     assert (tmp_path / "mud_drives.png").stat().st_size > 1000
