@@ -4,6 +4,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 SCRIPT = textwrap.dedent("""
     import os
     os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
@@ -45,9 +47,6 @@ SCRIPT = textwrap.dedent("""
     assert r["xy"].shape[0] == 3
     print("OK")
 """)
-
-
-import pytest
 
 
 @pytest.mark.xfail(
