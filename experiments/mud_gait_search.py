@@ -293,7 +293,7 @@ def _drives(args, cfg) -> int:
                 [r["outcome"] for r in rows],
                 [r["flipped_rate"] for r in rows],
                 args.repeats,
-                "PAPER_GROUND on ground, only the drive changed in mud: outcomes",
+                "PAPER_GROUND on ground; in mud Table 1 mud column or only the drive changed",
             )
         },
         out,
