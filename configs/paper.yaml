@@ -26,4 +26,4 @@ train:
   total_env_steps: 60000
   steps_per_chunk: 100
   checkpoint_every: 10
-  eval_episodes: 64
+  eval_episodes: 128

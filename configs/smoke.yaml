@@ -25,3 +25,5 @@ train:
   pretrain_epochs: 2
   pretrain_batch: 32
   eval_episodes: 2
+  curve_every: 3
+  curve_episodes: 2

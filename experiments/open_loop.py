@@ -1,11 +1,18 @@
 """Fixed CPG gaits on firm ground and in mud: Table 1 columns and a scan over the drive d.
 
     python -m experiments.open_loop [--config NAME] [--out DIR] [--duration S] [key=value ...]
+    python -m experiments.open_loop --starts N [--seed S] [--config NAME] [--out DIR] [key=value ...]
 
-Everything runs as one batched, jitted MJX call. Writes <out>/summary.csv, <out>/drive_scan.csv
-and PNG plots, prints a table and the simulation-core acceptance checks (measured, pass/fail).
-Runs from the deterministic start (task.reset_phase_noise=0, task.reset_limb_jitter=0) unless
-overridden.
+Everything runs as one batched, jitted MJX call. Without --starts: one rollout per gait and
+surface from the deterministic start (task.reset_phase_noise=0, task.reset_limb_jitter=0 unless
+overridden), plus a drive scan; writes <out>/summary.csv, drive_scan.csv and PNG plots.
+With --starts N: the Table 1 gaits (and slow limbs) on all-ground and all-mud, N random starts
+each (the config's reset noise; start i from key i of PRNGKey(seed), the same starts for every
+row), reporting medians and 10-90 % ranges of progress, speed and |heading|, and the fractions
+upside down and reset; writes <out>/starts_summary.csv, starts.csv and starts_spread.png.
+Either way it prints a table and the simulation-core acceptance checks (measured, pass/fail).
+The course itself (60 s episodes, every outcome) is measured by `experiments.mud_gait_search
+--drives`.
 """
 
 from __future__ import annotations
@@ -46,12 +53,23 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default="default")
     ap.add_argument("--out", default="results/open_loop")
     ap.add_argument("--duration", type=float, default=20.0, help="rollout length [s]")
+    ap.add_argument("--starts", type=int, default=0, help="random starts per gait and surface (0: one fixed)")
+    ap.add_argument("--seed", type=int, default=0, help="key of the random starts (with --starts)")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. terrain.mud_friction=0.2")
     args = ap.parse_args(argv)
     set_cpu_devices()
     setup_jax()
     import salamander_mjx as sm
 
+    if args.starts < 0:
+        print(
+            f"error: --starts is {args.starts}; expected 0 (one fixed start) or a positive count",
+            file=sys.stderr,
+        )
+        return 2
+    if args.starts > 0:
+        cfg = cli_config(args.config, ["sim.ctrl_dt=0.1", *args.overrides])
+        return 2 if cfg is None else _random_starts(cfg, sm, args)
     # The acceptance figures are for the deterministic start and 0.1 s control steps (docs/model.md;
     # the learner's 1 s steps would only coarsen the traces); a later override wins.
     cfg = cli_config(
@@ -134,6 +152,11 @@ def main(argv=None) -> int:
         f"{g} ({s})": speed[i] for i, (g, s, _) in enumerate(rows) if s == "mud" and g != "PAPER_GROUND"
     }
     best = max(candidates, key=candidates.get)
+    print(
+        f"\nbest other gait in mud: {best}, {candidates[best]:.4f} m/s = "
+        f"{candidates[best] / max(v_mud, 1e-9):.1f}x PAPER_GROUND (information; the course is judged by "
+        "experiments.mud_gait_search --drives)"
+    )
     checks = [
         (
             f"ground: PAPER_GROUND progress {r['progress'][ig]:.2f} m in {T[-1]:.0f} s (>= 1.0 m), "
@@ -144,11 +167,7 @@ def main(argv=None) -> int:
             f"mud: PAPER_GROUND speed {v_mud:.4f} m/s = {100 * v_mud / v_ground:.0f} % of ground (<= 25 %)",
             v_mud <= 0.25 * v_ground,
         ),
-        (
-            f"adaptation: best other gait in mud {best}: {candidates[best]:.4f} m/s = "
-            f"{candidates[best] / max(v_mud, 1e-9):.1f}x PAPER_GROUND (>= 2x)",
-            candidates[best] >= 2 * v_mud,
-        ),
+        (f"no resets (bad states): {int(r['bad_state'].sum())}", int(r["bad_state"].sum()) == 0),
     ]
     print("\nacceptance (simulation core):")
     for text, ok in checks:
@@ -158,6 +177,112 @@ def main(argv=None) -> int:
         f"\nwrote {out}/summary.csv, drive_scan.csv, trajectories.png, course.png, drive_scan.png, "
         "cpg_traces.png"
     )
+    return 0
+
+
+def _random_starts(cfg, sm, args) -> int:
+    """--starts N: Table 1 gaits on all-ground and all-mud from N random starts each."""
+    import jax
+
+    n = args.starts
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    P, M = sm.cpg.PAPER_GROUND, sm.cpg.PAPER_MUD
+    slow = P.copy()
+    slow[sm.cpg.PARAM_NAMES.index("limb_cv1")] = 0.1
+    rows = [
+        (g, s, p)
+        for g, p in (("PAPER_GROUND", P), ("PAPER_MUD", M), ("slow_limbs", slow))
+        for s in ("ground", "mud")
+    ]
+    k = len(rows)
+    start = np.repeat([FAR if s == "ground" else -FAR for _, s, _ in rows], n)
+    end = np.repeat([2 * FAR if s == "ground" else FAR for _, s, _ in rows], n)
+    params = np.repeat(np.stack([p for _, _, p in rows]), n, axis=0)
+    keys = np.tile(np.asarray(jax.random.split(jax.random.PRNGKey(args.seed), n)), (k, 1))
+    t0 = time.time()
+    r = sm.open_loop(cfg, params, args.duration, keys=keys, mud_start=start, mud_end=end)
+    wall = time.time() - t0
+    T = r["time"][-1]
+    disp = r["xy"][:, -1] - r["xy"][:, 0]
+    heading = np.abs(np.degrees(np.arctan2(disp[:, 0], disp[:, 1]))).reshape(k, n)
+    progress = r["progress"].reshape(k, n)
+    speed = progress / T
+    up = r["upside_down"].reshape(k, n)
+    bad = r["bad_state"].reshape(k, n)
+    print(
+        f"{k} gait/surface rows x {n} random starts of {T:.1f} s in one batched call on "
+        f"{jax.device_count()} device(s): {wall:.1f} s wall (incl. compile)"
+    )
+    summary = []
+    for i, (gait, surface, _) in enumerate(rows):
+        q = np.percentile(progress[i], [10, 50, 90])
+        summary.append(
+            dict(
+                gait=gait,
+                surface=surface,
+                starts=n,
+                progress_median_m=q[1],
+                progress_p10_m=q[0],
+                progress_p90_m=q[2],
+                speed_median_m_s=np.median(speed[i]),
+                abs_heading_median_deg=np.median(heading[i]),
+                upside_down_rate=up[i].mean(),
+                reset_episodes=int((bad[i] > 0).sum()),
+            )
+        )
+    with open(out / "starts_summary.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(summary[0]))
+        w.writeheader()
+        w.writerows(summary)
+    with open(out / "starts.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["gait", "surface", "start", "progress_m", "abs_heading_deg", "upside_down", "resets"])
+        for i, (gait, surface, _) in enumerate(rows):
+            for j in range(n):
+                w.writerow([gait, surface, j, progress[i, j], heading[i, j], int(up[i, j]), int(bad[i, j])])
+    print(
+        f"\n{'gait':<14}{'surface':<8}{'progress [m] median (10-90 %)':>31}{'speed [m/s]':>12}"
+        f"{'|heading| [deg]':>16}{'upside down':>12}{'reset':>6}"
+    )
+    for s in summary:
+        rng = f"{s['progress_median_m']:.3f} ({s['progress_p10_m']:.2f}-{s['progress_p90_m']:.2f})"
+        print(
+            f"{s['gait']:<14}{s['surface']:<8}{rng:>31}{s['speed_median_m_s']:>12.4f}"
+            f"{s['abs_heading_median_deg']:>16.1f}{s['upside_down_rate']:>12.3f}{s['reset_episodes']:>6d}"
+        )
+    g, m = summary[0], summary[1]  # PAPER_GROUND on ground, in mud
+    ratio = m["speed_median_m_s"] / max(g["speed_median_m_s"], 1e-9)
+    up_pg = up[:2].mean()
+    se = np.sqrt(up_pg * (1 - up_pg) / (2 * n))
+    checks = [
+        (
+            f"ground: PAPER_GROUND median progress {g['progress_median_m']:.2f} m in {T:.0f} s (>= 1.0 m), "
+            f"median |heading| {g['abs_heading_median_deg']:.1f} deg (<= 30)",
+            g["progress_median_m"] >= 1.0 and g["abs_heading_median_deg"] <= 30,
+        ),
+        (f"mud: PAPER_GROUND median speed {100 * ratio:.0f} % of its ground speed (<= 25 %)", ratio <= 0.25),
+        (
+            f"PAPER_GROUND upside down in {up_pg:.3f} +- {se:.3f} of its {2 * n} rollouts (<= 0.02; "
+            "the course figure is mud_gait_search's)",
+            up_pg <= 0.02,
+        ),
+        (f"episodes reset by the guard (bad state): {int((bad > 0).sum())} of {k * n}", int(bad.sum()) == 0),
+    ]
+    print("\nacceptance (simulation core):")
+    for text, ok in checks:
+        print(f"  [{'PASS' if ok else 'FAIL'}] {text}")
+    from salamander_mjx import plots
+
+    plots.save(
+        {
+            "starts_spread.png": plots.open_loop_spread(
+                [f"{gait}\n{surface}" for gait, surface, _ in rows], progress, heading, n, T
+            )
+        },
+        out,
+    )
+    print(f"\nwrote {out}/starts_summary.csv, starts.csv, starts_spread.png")
     return 0
 
 

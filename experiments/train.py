@@ -1,11 +1,15 @@
 """Train DDPG salamanders to cross firm ground into mud (supervised pre-training, then DDPG).
 
     python -m experiments.train [--config NAME] [--out DIR] [--resume DIR] [--no-progress] [key=value ...]
+    python -m experiments.train --seeds 0,1,2 [--config NAME] [--out DIR] [key=value ...]
 
 Writes a run directory (salamander_mjx/rundir.py): config.yaml, metrics.jsonl, episodes.json,
 TensorBoard events (tb/), checkpoints/, plots/*.png and eval.json. SIGTERM or Ctrl-C saves a
 checkpoint and exits cleanly; `--resume DIR` continues a run from its latest checkpoint (bitwise
 identical to an uninterrupted run). The loop itself is `salamander_mjx.training.train`.
+--seeds trains one run per seed into <out>/seed-<s>/ and writes <out>/summary.json (mean, spread
+and each seed's eval) and summary.png; re-running the same command reuses finished seeds and
+resumes a stopped one (`salamander_mjx.training.train_seeds`).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="run directory (default runs/<config>-<time>)")
     ap.add_argument("--resume", default=None, help="continue the run in this directory")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--seeds", default=None, help="comma-separated seeds: one run each, and a summary")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. ddpg.tau=0.005 ddpg.actor_lr=1e-4")
     args = ap.parse_args(argv)
     from experiments._setup import set_cpu_devices, setup_jax
@@ -31,16 +36,25 @@ def main(argv=None) -> int:
     import salamander_mjx as sm
 
     try:
-        if args.resume:
+        if args.seeds is not None:
+            if args.resume:
+                raise sm.ConfigError("--seeds: not with --resume (re-run the --seeds command to resume)")
+            try:
+                seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
+            except ValueError:
+                raise sm.ConfigError(
+                    f"--seeds: {args.seeds!r}: expected comma-separated integers, e.g. 0,1,2"
+                ) from None
+            cfg = sm.load_config(args.config, args.overrides)
+            out = args.out or f"runs/{pathlib.Path(args.config).stem}-seeds-{time.strftime('%Y%m%d-%H%M%S')}"
+            result = sm.training.train_seeds(cfg, out, seeds, progress=not args.no_progress)
+        elif args.resume:
             if args.overrides:
                 raise sm.ConfigError("--resume: overrides are not allowed (the run's config.yaml is used)")
             result = sm.training.train(None, args.resume, resume=True, progress=not args.no_progress)
         else:
             cfg = sm.load_config(args.config, args.overrides)
-            out = (
-                args.out
-                or f"runs/{pathlib.Path(args.config).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
-            )
+            out = args.out or f"runs/{pathlib.Path(args.config).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
             result = sm.training.train(cfg, out, progress=not args.no_progress)
     except ValueError as e:  # ConfigError, an incompatible or corrupt checkpoint, bad sizes
         print(f"error: {e}", file=sys.stderr)

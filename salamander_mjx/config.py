@@ -232,7 +232,15 @@ class TrainConfig:
     pretrain_epochs: int = _f(100, "supervised pre-training epochs (MSE reaches ~1e-5)", 0, 100_000)
     pretrain_batch: int = _f(64, "supervised pre-training minibatch", 1, 1 << 20)
     pretrain_lr: float = _f(1e-3, "supervised pre-training Adam learning rate", 0.0, 1.0, lo_open=True)
-    eval_episodes: int = _f(64, "evaluation episodes from the start line (deterministic policy)", 1, 1 << 20)
+    curve_every: int = _f(20,
+                          "chunks between the small evaluations of the learning curve (and after the "
+                          "last chunk); 0: none", 0, 1 << 30)
+    curve_episodes: int = _f(32,
+                             "episodes of each learning-curve evaluation (fixed starts, the same every "
+                             "time; deterministic policy)", 1, 1 << 20)
+    eval_episodes: int = _f(128,
+                            "evaluation episodes from the start line (deterministic policy; the same "
+                            "starts for the policy, PAPER_GROUND and the best fixed switch)", 1, 1 << 20)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -170,8 +170,46 @@ def save(figs: dict, out) -> list[pathlib.Path]:
     return paths
 
 
-def save_training_figures(out, losses, episodes: list, ev: dict, base: dict, cfg) -> list[pathlib.Path]:
-    """A run's plots/: pretrain_loss.png, episode_reward.png, episode_max_q.png, progress.png."""
+def learning_curve(metrics: list[dict]):
+    """Success of the periodic small evaluations (fixed starts, 1 s.e.) and of the finished
+    training episodes against env steps and against wall time, episode return (Fig. 10) and
+    max Q (Fig. 11) per chunk against env steps (`metrics.jsonl` rows)."""
+    plt = _plt()
+
+    def col(k):
+        return np.array([r.get(k, np.nan) if r.get(k) is not None else np.nan for r in metrics], float)
+
+    steps, wall = col("env_steps"), col("elapsed_s")
+    cs, se = col("curve_success_rate"), col("curve_success_se")
+    has = np.isfinite(cs)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    a = axes.ravel()
+    for ax, x, xlabel in ((a[0], steps, "env steps"), (a[1], wall, "wall time since launch [s]")):
+        ax.errorbar(x[has], cs[has], yerr=se[has], fmt="o-", capsize=3, label="eval, fixed starts")
+        ax.plot(x, col("success_rate"), ".", ms=3, alpha=0.5, color="gray", label="training episodes")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("reached the target")
+        ax.legend(fontsize=8)
+    a[0].set_title("success against env steps")
+    a[1].set_title("success against wall time")
+    a[2].plot(steps, col("episode_return_mean"), ".-", ms=3)
+    a[2].set_xlabel("env steps")
+    a[2].set_ylabel("mean return of episodes ended")
+    a[2].set_title("episode return (Fig. 10)")
+    a[3].plot(steps, col("q_max"), ".-", ms=3)
+    a[3].set_xlabel("env steps")
+    a[3].set_ylabel("mean over updates of the batch max Q")
+    a[3].set_title("average max Q (Fig. 11)")
+    fig.tight_layout()
+    return fig
+
+
+def save_training_figures(
+    out, losses, episodes: list, ev: dict, base: dict, cfg, metrics: list | None = None
+) -> list[pathlib.Path]:
+    """A run's plots/: pretrain_loss.png, episode_reward.png, episode_max_q.png, progress.png and,
+    given the metrics rows, learning_curve.png."""
     plt = _plt()
     figs = {}
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -184,6 +222,8 @@ def save_training_figures(out, losses, episodes: list, ev: dict, base: dict, cfg
         fig.tight_layout()
         figs[name] = fig
     figs["progress.png"] = eval_progress(ev, base, cfg)
+    if metrics:
+        figs["learning_curve.png"] = learning_curve(metrics)
     return save(figs, out)
 
 
@@ -366,6 +406,26 @@ def open_loop_course(labels, r: dict, cfg):
     )
 
 
+def open_loop_spread(labels, progress, abs_heading, n_starts: int, duration_s: float):
+    """Progress [m] and |heading| [deg] over random starts, one box per gait/surface row
+    (`progress`, `abs_heading`: [rows, starts]); boxes 25-75 %, whiskers 10-90 %."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for ax, data, ylabel in (
+        (axes[0], progress, f"progress in {duration_s:.0f} s [m]"),
+        (axes[1], abs_heading, "|heading| of the displacement [deg]"),
+    ):
+        ax.boxplot(list(np.asarray(data)), whis=(10, 90), showfliers=False)
+        ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=8)
+        ax.set_ylabel(ylabel)
+        ax.grid(axis="y", alpha=0.3)
+    axes[1].axhline(30, color="r", ls=":", lw=0.8, label="30 deg")
+    axes[1].legend(fontsize=8)
+    fig.suptitle(f"fixed gaits from {n_starts} random starts (boxes 25-75 %, whiskers 10-90 %)")
+    fig.tight_layout()
+    return fig
+
+
 def drive_scan(drives, speed_ground, speed_mud, cfg):
     """Forward speed on firm ground and in mud against the drive (other parameters Table 1 ground)."""
     plt = _plt()
@@ -451,3 +511,32 @@ def sweep_compare(dfs: dict, g: str, value: str = "mean_speed_mud"):
         ax.plot(m.index, m.values, "o-", label=name)
     ax.axhline(0, color="k", lw=0.5)
     return _labelled(fig, ax, g, value.replace("_", " "), f"{value} against {g}")
+
+
+def seeds_success(summary: dict):
+    """Success per seed of a multi-seed run (`training.seeds_summary`): the policy, PAPER_GROUND
+    and the best fixed switch on each seed's eval starts, bars with 1 binomial s.e."""
+    plt = _plt()
+    seeds = summary["seeds"]
+    per = summary["per_seed"]
+    x = np.arange(len(seeds))
+    fig, ax = plt.subplots(figsize=(max(5, 1.4 * len(seeds) + 2), 4))
+    for j, (key, label, color) in enumerate(
+        (
+            ("success_rate", "policy", "tab:blue"),
+            ("baseline_success_rate", "PAPER_GROUND", "gray"),
+            ("oracle_success_rate", "best fixed switch", "saddlebrown"),
+        )
+    ):
+        rates = np.array([np.nan if per[str(s)].get(key) is None else per[str(s)][key] for s in seeds], float)
+        n = np.array([per[str(s)]["eval_episodes"] for s in seeds], float)
+        se = np.sqrt(np.clip(rates * (1 - rates), 0, None) / n)
+        ax.bar(x + (j - 1) * 0.27, rates, 0.27, yerr=se, capsize=3, color=color, label=label)
+    ax.set_xticks(x, [f"seed {s}" for s in seeds])
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("reached the target (eval episodes; bars 1 s.e.)")
+    sr = summary["success_rate"]
+    ax.set_title(f"policy success over {len(seeds)} seeds: mean {sr['mean']:.2f}, min {sr['min']:.2f}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -2,6 +2,7 @@
 
     policy.load("paper_ground")          Table 1 ground column, every step
     policy.load("paper_switch")          ground column on ground, mud column in mud (`by_terrain`)
+    policy.load("best_switch")           ground column on ground, drive BEST_SWITCH_MUD_DRIVE in mud
     policy.load("runs/my-run")           a training run's latest actor (also a checkpoint .npz)
     policy.fixed(params)                 any physical CPG parameter vector [26]
     policy.by_terrain(ground, mud)       two of them, switched on the observed terrain
@@ -27,7 +28,14 @@ from flax import struct
 from salamander_mjx import cpg, env as env_lib
 from salamander_mjx.ddpg import networks
 
-NAMED = ("paper_ground", "paper_mud", "paper_switch")
+NAMED = ("paper_ground", "paper_mud", "paper_switch", "best_switch")
+
+BEST_SWITCH_MUD_DRIVE = 2.0
+"""Drive of the best fixed terrain switch found on the mud course v2 (the other 25 parameters
+Table 1's ground column): reached the target in 0.94 of 256 paired starts, against 0.88 for the
+Table 1 switch and 0.22 for drive 2.5 (`python -m experiments.mud_gait_search --drives 2.0,2.5
+--repeats 256`, docs/terrain.md). Evaluation reports it as the oracle a terrain-switching policy
+can be measured against."""
 
 
 @struct.dataclass
@@ -86,6 +94,9 @@ def load(spec) -> Policy:
         name = spec.lower()
         if name == "paper_switch":
             return by_terrain(cpg.PAPER_GROUND, cpg.PAPER_MUD, "PAPER_GROUND->PAPER_MUD")
+        if name == "best_switch":
+            mud = with_drive(cpg.PAPER_GROUND, BEST_SWITCH_MUD_DRIVE)
+            return by_terrain(cpg.PAPER_GROUND, mud, f"PAPER_GROUND->drive {BEST_SWITCH_MUD_DRIVE:g}")
         return fixed(cpg.PAPER_GROUND if name == "paper_ground" else cpg.PAPER_MUD, name.upper())
     if isinstance(spec, (str, pathlib.Path)):
         from salamander_mjx import rundir  # a run directory or checkpoint file

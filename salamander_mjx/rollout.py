@@ -158,10 +158,16 @@ def _path_initial(s0: State):
 
 
 def _path_record(step: Step):
-    return env_lib.girdle_xy(step.next.obs), env_lib.in_mud(step.next.obs), step.next.info["bad_state"]
+    nxt = step.next
+    return (
+        env_lib.girdle_xy(nxt.obs),
+        env_lib.in_mud(nxt.obs),
+        nxt.info["bad_state"],
+        nxt.metrics["uprightness"],
+    )
 
 
-def open_loop(cfg: Config, params, duration_s: float, mud_friction=None, **terrain_values):
+def open_loop(cfg: Config, params, duration_s: float, mud_friction=None, keys=None, **terrain_values):
     """Run fixed CPG gaits from the start line, one env per terrain value, in one batched call.
 
     Args:
@@ -169,10 +175,13 @@ def open_loop(cfg: Config, params, duration_s: float, mud_friction=None, **terra
       params: physical CPG parameters [26] (one gait for all envs) or [N, 26].
       duration_s: rollout length [s] (rounded to whole control steps).
       mud_friction: None (config value, one env) or an array [N]: one env each.
+      keys: reset keys [N, 2] (random starts as drawn by `cfg.task`'s reset noise); default: one
+        key, PRNGKey(0), for every env.
       **terrain_values: other terrain parameters as arrays [N] or scalars (names of TerrainConfig).
     Returns:
       dict of numpy arrays: time [T], xy [N, T, 2] girdle midpoint, terrain [N, T] (0 ground,
-      1 mud), progress [N] metres gained toward the target (+y), bad_state [N] count of resets.
+      1 mud), progress [N] metres gained toward the target (+y), bad_state [N] count of resets,
+      upside_down [N] bool (a girdle's up vector pointed down at some control step).
     """
     if mud_friction is not None:
         terrain_values["mud_friction"] = mud_friction
@@ -182,6 +191,11 @@ def open_loop(cfg: Config, params, duration_s: float, mud_friction=None, **terra
         raise ValueError(f"open_loop: params has shape {params.shape}, expected [26] or [N, 26]")
     if params.ndim == 2:
         sizes.add(params.shape[0])
+    if keys is not None:
+        keys = jnp.asarray(keys)
+        if keys.ndim != 2:
+            raise ValueError(f"open_loop: keys has shape {keys.shape}, expected [N, 2]")
+        sizes.add(keys.shape[0])
     if len(sizes) > 1:
         raise ValueError(f"open_loop: batched inputs disagree on the number of envs: {sorted(sizes)}")
     n = sizes.pop() if sizes else 1
@@ -195,11 +209,12 @@ def open_loop(cfg: Config, params, duration_s: float, mud_friction=None, **terra
         env,
         Policy(actions, "fixed", "open_loop"),
         n_steps,
+        keys=keys,
         terrain_params=tp,
         record=_path_record,
         initial=_path_initial,
     )
-    (xy0, mud0), (xy, mud, bad) = res.initial, res.records
+    (xy0, mud0), (xy, mud, bad, up) = res.initial, res.records
     xy = np.concatenate([xy0[None], xy]).swapaxes(0, 1)
     mud = np.concatenate([mud0[None], mud]).swapaxes(0, 1)
     return {
@@ -208,4 +223,5 @@ def open_loop(cfg: Config, params, duration_s: float, mud_friction=None, **terra
         "terrain": mud.astype(np.int32),
         "progress": xy[:, -1, 1] - xy[:, 0, 1],
         "bad_state": bad.sum(axis=0),
+        "upside_down": (up < 0).any(axis=0),
     }

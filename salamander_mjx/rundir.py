@@ -50,6 +50,11 @@ def _json_safe(x):
     return x
 
 
+def save_json(path, obj) -> None:
+    """Write `obj` as JSON to `path` atomically (numpy values converted, non-finite as null)."""
+    _atomic_text(pathlib.Path(path), json.dumps(_json_safe(obj), indent=1))
+
+
 class RunDir:
     """The files of one run directory (see the module docstring)."""
 

@@ -115,28 +115,66 @@ def _listify(a):
     return [None if not np.isfinite(x) else float(x) for x in np.asarray(a, np.float64)]
 
 
-def eval_report(cfg: C.Config, ev: dict, base: dict, extra: dict) -> dict:
-    """eval.json: the policy (`ev`) beside the fixed PAPER_GROUND gait (`base`) on paired starts."""
-    from salamander_mjx import cpg
+def _eval_entry(ev: dict, name: str) -> dict:
+    """One policy's block of eval.json (`evaluation.evaluate` dict -> JSON-ready)."""
+    from salamander_mjx import evaluation
 
+    n = len(ev["reached"])
     return {
+        "name": name,
         "success_rate": ev["success_rate"],
-        "baseline_success_rate": base["success_rate"],
-        "eval_episodes": cfg.train.eval_episodes,
-        "mean_progress_m": float(np.mean(ev["progress"])),
-        "baseline_mean_progress_m": float(np.mean(base["progress"])),
-        "mean_time_to_target_s": float(np.nanmean(ev["time_to_target"])) if ev["reached"].any() else None,
+        "success_se": evaluation.binomial_se(ev["success_rate"], n),
         "outcome": ev["outcome"],
-        "baseline_outcome": base["outcome"],
         "flipped_rate": ev["flipped_rate"],
-        "baseline_flipped_rate": base["flipped_rate"],
-        "param_names": list(cpg.PARAM_NAMES),
+        "mean_progress_m": float(np.mean(ev["progress"])),
+        "mean_time_to_target_s": float(np.nanmean(ev["time_to_target"])) if ev["reached"].any() else None,
         "mean_params_ground": _listify(ev["mean_params_ground"]),
         "mean_params_mud": _listify(ev["mean_params_mud"]),
+    }
+
+
+def eval_report(cfg: C.Config, ev: dict, base: dict, extra: dict, oracle: dict | None = None) -> dict:
+    """eval.json: the policy (`ev`) beside the fixed PAPER_GROUND gait (`base`) and the best fixed
+    terrain switch (`oracle`, `policy.load("best_switch")`), all on the same paired starts.
+
+    Top-level keys summarise (success_rate, baseline_*, oracle_*, each with its binomial standard
+    error); `policies` holds every outcome, time to target and the mean CPG parameters per terrain
+    (physical units, Table 1 order, `param_names`) of each."""
+    from salamander_mjx import cpg
+
+    entries = {"policy": _eval_entry(ev, "policy"), "paper_ground": _eval_entry(base, "PAPER_GROUND")}
+    if oracle is not None:
+        entries["oracle"] = _eval_entry(oracle, "best fixed switch (policy.load('best_switch'))")
+    p, b = entries["policy"], entries["paper_ground"]
+    out = {
+        "success_rate": p["success_rate"],
+        "success_se": p["success_se"],
+        "baseline_success_rate": b["success_rate"],
+        "baseline_success_se": b["success_se"],
+        "eval_episodes": cfg.train.eval_episodes,
+        "eval_seed": cfg.seed,
+        "mean_progress_m": p["mean_progress_m"],
+        "baseline_mean_progress_m": b["mean_progress_m"],
+        "mean_time_to_target_s": p["mean_time_to_target_s"],
+        "outcome": p["outcome"],
+        "baseline_outcome": b["outcome"],
+        "flipped_rate": p["flipped_rate"],
+        "baseline_flipped_rate": b["flipped_rate"],
+        "param_names": list(cpg.PARAM_NAMES),
+        "mean_params_ground": p["mean_params_ground"],
+        "mean_params_mud": p["mean_params_mud"],
         "paper_ground": _listify(cpg.PAPER_GROUND),
         "paper_mud": _listify(cpg.PAPER_MUD),
-        **extra,
     }
+    if oracle is not None:
+        o = entries["oracle"]
+        out.update(
+            oracle_success_rate=o["success_rate"],
+            oracle_success_se=o["success_se"],
+            oracle_outcome=o["outcome"],
+            oracle_flipped_rate=o["flipped_rate"],
+        )
+    return {**out, "policies": entries, **extra}
 
 
 def _tensorboard(run: RunDir):
@@ -263,6 +301,9 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
 
     writer = _tensorboard(run)
     episodes = run.episodes()
+    prev = run.metrics()
+    elapsed0 = prev[-1].get("elapsed_s", 0.0) if (resume and prev) else 0.0
+    t_loop = t_launch  # elapsed_s: wall time since the launch (plus the run's time before a resume)
     steps_per_chunk = cfg.train.num_envs * cfg.train.steps_per_chunk
     bar = _progress_bar(progress, cfg.train.total_env_steps, start_chunk * steps_per_chunk)
     first_step_s = None
@@ -278,6 +319,8 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
             row = summarize(
                 stats, chunk, int(ts.env_steps) * cfg.train.num_envs, int(ts.updates), time.time() - t0
             )
+            row["elapsed_s"] = elapsed0 + time.time() - t_loop
+            row.update(_curve_point(cfg, env, ts, chunk, n_chunks))
             episodes.extend(finished_episodes(stats, chunk))
             run.append_metrics(row)
             if writer is not None:
@@ -304,18 +347,22 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
         if writer is not None:
             writer.close()
 
-    # Evaluation: the trained deterministic policy and the fixed PAPER_GROUND gait, one batched
-    # rollout for both (paired starts), the actor's weights as arguments.
+    # Evaluation: the trained deterministic policy, the fixed PAPER_GROUND gait and the best fixed
+    # switch, one batched rollout (paired starts), the actor's weights as arguments.
     t_eval = time.time()
-    ev, base = evaluation.evaluate(
-        cfg, [policy.actor(ts.ddpg.actor), policy.load("paper_ground")], cfg.train.eval_episodes, env=env
+    ev, base, oracle = evaluation.evaluate(
+        cfg,
+        [policy.actor(ts.ddpg.actor), policy.load("paper_ground"), policy.load("best_switch")],
+        cfg.train.eval_episodes,
+        env=env,
     )
     eval_s = time.time() - t_eval
     result = eval_report(
         cfg,
         ev,
         base,
-        {
+        oracle=oracle,
+        extra={
             "env_steps": int(ts.env_steps) * cfg.train.num_envs,
             "updates": int(ts.updates),
             "wall_time_s": time.time() - t_launch,
@@ -325,14 +372,40 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
         },
     )
     run.save_eval(result)
-    plots.save_training_figures(run.plots, losses, episodes, ev, base, cfg)
+    plots.save_training_figures(run.plots, losses, episodes, ev, base, cfg, metrics=run.metrics())
     log(
         f"eval: success_rate {result['success_rate']:.2f} "
-        f"(baseline PAPER_GROUND {result['baseline_success_rate']:.2f}) "
+        f"+- {result['success_se']:.2f} (PAPER_GROUND {result['baseline_success_rate']:.2f}, best fixed "
+        f"switch {result['oracle_success_rate']:.2f}) "
         f"over {cfg.train.eval_episodes} episodes, upside down in {result['flipped_rate']:.2f} "
         f"(baseline {result['baseline_flipped_rate']:.2f}); wrote {run.path}/eval.json"
     )
     return result
+
+
+def _curve_point(cfg: C.Config, env, ts, chunk: int, n_chunks: int) -> dict:
+    """The learning curve's small evaluation after `chunk` (every `train.curve_every` chunks and
+    after the last; NaN otherwise): the deterministic actor on the first `train.curve_episodes`
+    eval starts (the same every time). Reads the weights only; the training state is unchanged."""
+    from salamander_mjx import evaluation, policy
+
+    every = cfg.train.curve_every
+    if not every or (chunk % every and chunk != n_chunks):
+        return {
+            "curve_success_rate": float("nan"),
+            "curve_success_se": float("nan"),
+            "curve_progress_m": float("nan"),
+            "curve_s": float("nan"),
+        }
+    t0 = time.time()
+    n = cfg.train.curve_episodes
+    cv = evaluation.evaluate(cfg, policy.actor(ts.ddpg.actor), n, env=env)
+    return {
+        "curve_success_rate": cv["success_rate"],
+        "curve_success_se": evaluation.binomial_se(cv["success_rate"], n),
+        "curve_progress_m": float(np.mean(cv["progress"])),
+        "curve_s": time.time() - t0,
+    }
 
 
 class _Bar:
@@ -389,3 +462,79 @@ def train_run(out, config: str = "smoke", overrides=(), progress: bool = False) 
     else:
         train(C.load_config(config, list(overrides)), out, progress=progress)
     return out
+
+
+def seeds_summary(evals: dict) -> dict:
+    """summary.json of a multi-seed run: {seed: eval.json dict} -> mean, spread (std, min, max)
+    of the success rates of the policy, PAPER_GROUND and the best fixed switch, and each seed's
+    figures."""
+    seeds = sorted(evals)
+
+    def stats(key):
+        v = np.array([evals[s][key] for s in seeds if evals[s].get(key) is not None], np.float64)
+        if not len(v):
+            return None
+        return {"mean": float(v.mean()), "std": float(v.std()), "min": float(v.min()), "max": float(v.max())}
+
+    keep = (
+        "success_rate",
+        "success_se",
+        "baseline_success_rate",
+        "oracle_success_rate",
+        "flipped_rate",
+        "mean_time_to_target_s",
+        "eval_episodes",
+        "wall_time_s",
+        "env_steps",
+    )
+    return {
+        "seeds": seeds,
+        "success_rate": stats("success_rate"),
+        "baseline_success_rate": stats("baseline_success_rate"),
+        "oracle_success_rate": stats("oracle_success_rate"),
+        "wall_time_s": stats("wall_time_s"),
+        "per_seed": {str(s): {k: evals[s].get(k) for k in keep} for s in seeds},
+        "mean_params_mud": np.nanmean([evals[s]["mean_params_mud"] for s in seeds], axis=0).tolist()
+        if all(evals[s]["mean_params_mud"] is not None for s in seeds)
+        else None,
+        "param_names": evals[seeds[0]]["param_names"],
+    }
+
+
+def train_seeds(cfg: C.Config, out_dir, seeds, progress: bool = True, log=print) -> dict | None:
+    """Train `cfg` once per seed into `out_dir/seed-<s>/` (one after the other, in this process)
+    and write `out_dir/summary.json` (`seeds_summary`) and `out_dir/summary.png`.
+
+    A seed whose run already finished (eval.json) is reused, a stopped one is resumed, so the
+    command can be re-run after an interruption. Returns the summary, or None when a SIGTERM /
+    Ctrl-C stopped a run (its checkpoint saved)."""
+    from salamander_mjx import plots, rundir
+
+    seeds = [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise C.ConfigError(f"seeds: {seeds}: expected distinct integer seeds, at least one")
+    configs = {s: C.from_dict({**C.to_dict(cfg), "seed": s}) for s in seeds}  # validates each seed
+    out = pathlib.Path(out_dir)
+    evals = {}
+    for s in seeds:
+        path = out / f"seed-{s}"
+        run = RunDir(path)
+        if run.eval() is not None:
+            log(f"seed {s}: finished run in {path}, reused")
+            evals[s] = run.eval()
+            continue
+        resume = run.latest_checkpoint() is not None
+        log(f"seed {s}: {'resuming' if resume else 'training'} {path}")
+        result = train(None if resume else configs[s], path, resume=resume, progress=progress, log=log)
+        if result is None:
+            return None
+        evals[s] = result
+    summary = seeds_summary(evals)
+    rundir.save_json(out / "summary.json", summary)
+    plots.save({"summary.png": plots.seeds_success(summary)}, out)
+    sr = summary["success_rate"]
+    log(
+        f"{len(seeds)} seeds: success_rate mean {sr['mean']:.2f} (min {sr['min']:.2f}, max {sr['max']:.2f}); "
+        f"PAPER_GROUND {summary['baseline_success_rate']['mean']:.2f}; wrote {out}/summary.json, summary.png"
+    )
+    return summary
