@@ -220,9 +220,12 @@ class DDPGConfig:
 class TrainConfig:
     """Training-loop sizes (static: they change shapes) and schedule."""
 
-    num_envs: int = _f(1024, "parallel salamanders (a multiple of the device count)", 1, 1 << 20)
-    total_env_steps: int = _f(81_920,
-                              "env steps summed over all envs (80 batched steps of 1 s at the default)",
+    num_envs: int = _f(512,
+                       "parallel salamanders (a multiple of the device count); 512 x 64 steps fits the "
+                       "20-minute budget on 2 cores with the v2 course (1024 x 80 took 31 minutes)",
+                       1, 1 << 20)
+    total_env_steps: int = _f(32_768,
+                              "env steps summed over all envs (64 batched steps of 1 s at the default)",
                               1, 1 << 40)
     steps_per_chunk: int = _f(1, "batched env steps per jitted training chunk: the progress bar, the log and "
                               "a SIGTERM see the run once per chunk (10-20 s at the default; the bar's clock "
@@ -232,7 +235,7 @@ class TrainConfig:
     pretrain_epochs: int = _f(100, "supervised pre-training epochs (MSE reaches ~1e-5)", 0, 100_000)
     pretrain_batch: int = _f(64, "supervised pre-training minibatch", 1, 1 << 20)
     pretrain_lr: float = _f(1e-3, "supervised pre-training Adam learning rate", 0.0, 1.0, lo_open=True)
-    curve_every: int = _f(20,
+    curve_every: int = _f(16,
                           "chunks between the small evaluations of the learning curve (and after the "
                           "last chunk); 0: none", 0, 1 << 30)
     curve_episodes: int = _f(32,

@@ -55,6 +55,11 @@ def save_json(path, obj) -> None:
     _atomic_text(pathlib.Path(path), json.dumps(_json_safe(obj), indent=1))
 
 
+def load_json(path):
+    """Read a JSON file written by `save_json`."""
+    return json.loads(pathlib.Path(path).read_text())
+
+
 class RunDir:
     """The files of one run directory (see the module docstring)."""
 

@@ -221,7 +221,7 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
     import jax
     import jax.numpy as jnp
 
-    from salamander_mjx import evaluation, parallel, plots, policy, rollout
+    from salamander_mjx import parallel, plots, rollout
     from salamander_mjx.ddpg import networks
     from salamander_mjx.ddpg import train as T
 
@@ -347,15 +347,8 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
         if writer is not None:
             writer.close()
 
-    # Evaluation: the trained deterministic policy, the fixed PAPER_GROUND gait and the best fixed
-    # switch, one batched rollout (paired starts), the actor's weights as arguments.
     t_eval = time.time()
-    ev, base, oracle = evaluation.evaluate(
-        cfg,
-        [policy.actor(ts.ddpg.actor), policy.load("paper_ground"), policy.load("best_switch")],
-        cfg.train.eval_episodes,
-        env=env,
-    )
+    ev, base, oracle = final_evaluation(cfg, ts.ddpg.actor, env)
     eval_s = time.time() - t_eval
     result = eval_report(
         cfg,
@@ -381,6 +374,36 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
         f"(baseline {result['baseline_flipped_rate']:.2f}); wrote {run.path}/eval.json"
     )
     return result
+
+
+def final_evaluation(cfg: C.Config, actor_weights, env=None):
+    """The run's evaluation: the deterministic actor, the fixed PAPER_GROUND gait and the best
+    fixed switch in one batched rollout on the same `train.eval_episodes` starts (drawn from
+    `cfg.seed`); returns the three `evaluation.evaluate` dicts. Deterministic: the same weights and
+    config give the same figures."""
+    from salamander_mjx import evaluation, policy
+
+    return evaluation.evaluate(
+        cfg,
+        [policy.actor(actor_weights), policy.load("paper_ground"), policy.load("best_switch")],
+        cfg.train.eval_episodes,
+        env=env,
+    )
+
+
+def reevaluate(run_dir, episodes: int | None = None) -> dict:
+    """Evaluate a run's latest checkpoint again, as its training did (`final_evaluation`, the run's
+    config and seed; `episodes` overrides `train.eval_episodes`). Returns the eval.json-style dict
+    (without the training's timings); with the run's own episode count its figures equal eval.json's."""
+    from salamander_mjx import rundir
+
+    run = RunDir(run_dir)
+    data = run.config()
+    if episodes is not None:
+        data = {**data, "train": {**data["train"], "eval_episodes": int(episodes)}}
+    cfg = C.from_dict(data)
+    ev, base, oracle = final_evaluation(cfg, rundir.load_actor(run.path))
+    return eval_report(cfg, ev, base, oracle=oracle, extra={})
 
 
 def _curve_point(cfg: C.Config, env, ts, chunk: int, n_chunks: int) -> dict:

@@ -115,3 +115,9 @@ def test_policy_descriptions_are_validated_before_compiling(tmp_path):
     np.testing.assert_allclose(
         np.asarray(cpg.from_action(a)), np.stack([cpg.PAPER_GROUND, cpg.PAPER_MUD]), rtol=1e-5, atol=1e-5
     )
+    best = policy.load("best_switch")  # Table 1 ground column, only the drive changed in mud
+    expect = np.stack([cpg.PAPER_GROUND, cpg.PAPER_GROUND])
+    expect[1, cpg.PARAM_NAMES.index("drive")] = policy.BEST_SWITCH_MUD_DRIVE
+    np.testing.assert_allclose(
+        np.asarray(cpg.from_action(policy.act(best, obs))), expect, rtol=1e-5, atol=1e-5
+    )

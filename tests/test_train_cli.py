@@ -41,14 +41,31 @@ def golden(tmp_path_factory):
 def test_smoke_run_writes_everything(golden):
     for f in ("config.yaml", "metrics.jsonl", "eval.json", "pretrain_loss.json", "checkpoints/LATEST"):
         assert (golden / f).is_file(), f
-    for f in ("pretrain_loss", "episode_reward", "episode_max_q", "progress"):
+    for f in ("pretrain_loss", "episode_reward", "episode_max_q", "progress", "learning_curve"):
         assert (golden / "plots" / f"{f}.png").stat().st_size > 1000
     ev = json.loads((golden / "eval.json").read_text())
-    for k in ("success_rate", "baseline_success_rate", "mean_params_ground", "mean_params_mud"):
+    for k in (
+        "success_rate",
+        "success_se",
+        "baseline_success_rate",
+        "oracle_success_rate",
+        "mean_params_ground",
+        "mean_params_mud",
+    ):
         assert k in ev
     assert len(ev["mean_params_ground"]) == 26
+    assert set(ev["policies"]) == {"policy", "paper_ground", "oracle"}
+    for entry in ev["policies"].values():  # every outcome, the s.e., time to target, params per terrain
+        assert set(entry["outcome"]) == {"reached", "left_side", "behind", "bad_state", "time_limit"}
+        assert abs(sum(entry["outcome"].values()) - 1.0) < 1e-6
+        for k in ("success_se", "flipped_rate", "mean_time_to_target_s", "mean_params_mud"):
+            assert k in entry
     rows = [json.loads(x) for x in (golden / "metrics.jsonl").read_text().splitlines()]
     assert [r["chunk"] for r in rows] == list(range(1, 7))
+    # learning-curve evaluations after chunks 3 and 6 (smoke: curve_every 3), NaN in between
+    curve = [r["curve_success_rate"] for r in rows]
+    assert [c == c for c in curve] == [False, False, True, False, False, True]
+    assert all(rows[i]["elapsed_s"] < rows[i + 1]["elapsed_s"] for i in range(5))
     assert rows[-1]["updates"] > 0 and sum(r["episodes"] for r in rows) > 0
     losses = json.loads((golden / "pretrain_loss.json").read_text())
     assert losses[-1] < losses[0]
@@ -225,3 +242,70 @@ def test_progress_bar_clock_redraws_while_a_chunk_runs():
     bar.close()
     out = buf.getvalue()
     assert out.count("\r") >= 4 and "reward +0.100" in out
+
+
+def test_seeds_reuses_finished_runs_and_writes_a_summary(golden, tmp_path):
+    """--seeds: a finished seed's run is reused (not retrained), summary.json holds the mean and
+    spread over seeds and each seed's eval; bad seed lists get one line naming the flag."""
+    import shutil
+
+    shutil.copytree(golden, tmp_path / "seed-0")
+    before = (tmp_path / "seed-0" / "eval.json").read_text()
+    p = _train("--config", "smoke", "--seeds", "0", "--out", str(tmp_path))
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "reused" in p.stdout
+    assert (tmp_path / "seed-0" / "eval.json").read_text() == before
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    ev = json.loads(before)
+    assert summary["seeds"] == [0]
+    assert summary["success_rate"]["mean"] == ev["success_rate"]
+    assert summary["per_seed"]["0"]["oracle_success_rate"] == ev["oracle_success_rate"]
+    assert (tmp_path / "summary.png").stat().st_size > 1000
+    for bad in ("0,x", "1,1"):
+        p = _train("--config", "smoke", "--seeds", bad, "--out", str(tmp_path / "bad"))
+        assert p.returncode == 2 and "seeds" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_seeds_summary_statistics():
+    from salamander_mjx import training
+
+    evals = {
+        s: {
+            "success_rate": r,
+            "baseline_success_rate": 0.1,
+            "oracle_success_rate": 0.9,
+            "param_names": ["d"],
+            "mean_params_mud": [2.0 + s],
+            "eval_episodes": 128,
+        }
+        for s, r in ((0, 0.8), (1, 0.9), (2, 0.7))
+    }
+    out = training.seeds_summary(evals)
+    assert out["seeds"] == [0, 1, 2]
+    np.testing.assert_allclose(
+        [out["success_rate"][k] for k in ("mean", "min", "max", "std")],
+        [0.8, 0.7, 0.9, np.std([0.8, 0.9, 0.7])],
+    )
+    assert out["mean_params_mud"] == [3.0]
+
+
+def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path):
+    """experiments.evaluate on a finished run: the same figures as the run's eval.json."""
+    e = dict(os.environ)
+    e.setdefault("SALAMANDER_CPU_DEVICES", "1")
+    out = tmp_path / "reeval.json"
+    cmd = [sys.executable, "-m", "experiments.evaluate", str(golden), "--out", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT, env=e)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "eval.json: identical figures" in p.stdout, p.stdout
+    fresh, saved = json.loads(out.read_text()), json.loads((golden / "eval.json").read_text())
+    assert fresh["policies"] == saved["policies"]
+    p = subprocess.run(
+        [sys.executable, "-m", "experiments.evaluate", str(tmp_path / "nope")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+        env=e,
+    )
+    assert p.returncode == 2 and "not a run directory" in p.stderr, p.stderr
