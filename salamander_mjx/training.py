@@ -487,6 +487,20 @@ def train_run(out, config: str = "smoke", overrides=(), progress: bool = False) 
     return out
 
 
+def _mean_over_seeds(rows) -> list:
+    """Mean over seeds of per-seed parameter vectors (None or null entries: a terrain a run never
+    saw); a parameter no seed measured is NaN (null in JSON)."""
+    import warnings
+
+    rows = [r for r in rows if r is not None]
+    if not rows:
+        return []
+    a = np.array([[np.nan if v is None else v for v in r] for r in rows], np.float64)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns
+        return np.nanmean(a, axis=0).tolist()
+
+
 def seeds_summary(evals: dict) -> dict:
     """summary.json of a multi-seed run: {seed: eval.json dict} -> mean, spread (std, min, max)
     of the success rates of the policy, PAPER_GROUND and the best fixed switch, and each seed's
@@ -517,9 +531,8 @@ def seeds_summary(evals: dict) -> dict:
         "oracle_success_rate": stats("oracle_success_rate"),
         "wall_time_s": stats("wall_time_s"),
         "per_seed": {str(s): {k: evals[s].get(k) for k in keep} for s in seeds},
-        "mean_params_mud": np.nanmean([evals[s]["mean_params_mud"] for s in seeds], axis=0).tolist()
-        if all(evals[s]["mean_params_mud"] is not None for s in seeds)
-        else None,
+        "mean_params_mud": _mean_over_seeds([evals[s]["mean_params_mud"] for s in seeds]),
+        "mean_params_ground": _mean_over_seeds([evals[s].get("mean_params_ground") for s in seeds]),
         "param_names": evals[seeds[0]]["param_names"],
     }
 

@@ -287,6 +287,10 @@ def test_seeds_summary_statistics():
         [0.8, 0.7, 0.9, np.std([0.8, 0.9, 0.7])],
     )
     assert out["mean_params_mud"] == [3.0]
+    evals[0]["mean_params_mud"] = [None]  # a run that never reached the mud
+    evals[1]["mean_params_mud"] = [None]
+    evals[2]["mean_params_mud"] = [None]
+    assert np.isnan(training.seeds_summary(evals)["mean_params_mud"][0])
 
 
 def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path):
