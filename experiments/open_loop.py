@@ -30,13 +30,19 @@ from experiments._setup import cli_config, set_cpu_devices, setup_jax
 FAR = 1.0e4  # [m] a mud boundary far beyond any 20 s rollout
 
 
+def _fixed_gaits(sm):
+    """(name, physical params [26]) of the fixed gaits compared: both Table 1 columns, and the
+    ground column with its limbs at half the Table 1 frequency."""
+    slow = sm.cpg.PAPER_GROUND.copy()
+    slow[sm.cpg.PARAM_NAMES.index("limb_cv1")] = 0.1
+    return (("PAPER_GROUND", sm.cpg.PAPER_GROUND), ("PAPER_MUD", sm.cpg.PAPER_MUD), ("slow_limbs", slow))
+
+
 def _scenarios(cfg, sm):
     """(name, gait, surface, params) rows; surface: ground (no mud), mud (all mud), course."""
-    P, M = sm.cpg.PAPER_GROUND, sm.cpg.PAPER_MUD
-    slow = P.copy()
-    slow[sm.cpg.PARAM_NAMES.index("limb_cv1")] = 0.1  # limbs at half the Table 1 frequency
+    P = sm.cpg.PAPER_GROUND
     rows = []
-    for gait, p in (("PAPER_GROUND", P), ("PAPER_MUD", M), ("slow_limbs", slow)):
+    for gait, p in _fixed_gaits(sm):
         for surface in ("ground", "mud", "course"):
             rows.append((gait, surface, p))
     drives = np.round(np.linspace(1.0, 5.0, 17), 3)
@@ -187,14 +193,7 @@ def _random_starts(cfg, sm, args) -> int:
     n = args.starts
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    P, M = sm.cpg.PAPER_GROUND, sm.cpg.PAPER_MUD
-    slow = P.copy()
-    slow[sm.cpg.PARAM_NAMES.index("limb_cv1")] = 0.1
-    rows = [
-        (g, s, p)
-        for g, p in (("PAPER_GROUND", P), ("PAPER_MUD", M), ("slow_limbs", slow))
-        for s in ("ground", "mud")
-    ]
+    rows = [(g, s, p) for g, p in _fixed_gaits(sm) for s in ("ground", "mud")]
     k = len(rows)
     start = np.repeat([FAR if s == "ground" else -FAR for _, s, _ in rows], n)
     end = np.repeat([2 * FAR if s == "ground" else FAR for _, s, _ in rows], n)
