@@ -202,6 +202,10 @@ class DDPGConfig:
                               "weight of the actor's pull towards its pre-trained outputs, lambda * sum_i "
                               "(mu_i - mu0_i)^2 (0: plain DDPG; keeps the 25 parameters the critic knows "
                               "little about from drifting)", 0.0, 1e3)
+    anchor_drive_factor: float = _f(1.0,
+                                    "the anchor's weight on the drive is anchor_weight x this (0: the "
+                                    "drive is free to follow the critic; the other 25 keep anchor_weight)",
+                                    0.0, 1e3)
     critics: int = _f(2, "critics: 1 (DDPG) or 2 (a pair; TD targets use the smaller target Q, clipped "
                       "double-Q as in TD3: 0.30 vs 0.23 success)", choices=(1, 2))
     critic_warmup_updates: int = _f(2560, "gradient updates that train only the critic; the actor keeps its "

@@ -227,6 +227,42 @@ def test_anchor_term_pulls_the_actor_back_to_its_pre_trained_outputs():
     assert dist(p) < 0.2 * dist(moved)
 
 
+def test_anchor_weight_per_dimension_frees_the_drive_only():
+    """`ddpg.anchor_drive_factor` = 0 gives a [26] weight that is 0 on the drive and anchor_weight
+    elsewhere; with it the anchor's gradient on the drive output is 0 and the loss is the weighted
+    sum over the other outputs."""
+    import salamander_mjx as sm
+    from salamander_mjx.ddpg import train as ddpg_train
+
+    cfg = sm.load_config("default", ["ddpg.anchor_weight=0.5", "ddpg.anchor_drive_factor=0"])
+    w = np.asarray(ddpg_train.hyperparams(cfg).anchor_weight)
+    drive = ACTION_SPEC.exploration
+    assert w.shape == (26,) and w[drive] == 0.0
+    np.testing.assert_array_equal(np.delete(w, drive), 0.5)
+    cfg3 = sm.load_config("default", ["ddpg.anchor_weight=0.2", "ddpg.anchor_drive_factor=3"])
+    w3 = np.asarray(ddpg_train.hyperparams(cfg3).anchor_weight)
+    assert w3[drive] == pytest.approx(0.6) and w3[0] == pytest.approx(0.2)
+
+    key = jax.random.PRNGKey(12)
+    st = learner.init(key, 7, 26, hidden=(16,))
+    obs = jax.random.normal(key, (64, 7))
+    flat = [{"w": jnp.zeros((33, 1)), "b": jnp.zeros(1)}]
+    moved = jax.tree.map(lambda x: x + 0.3, st.actor)
+    diff2 = (networks.actor_apply(moved, obs, H) - networks.actor_apply(st.anchor, obs, H)) ** 2
+    assert float(jnp.mean(diff2[:, drive])) > 1e-4  # the drive output did move
+    np.testing.assert_allclose(
+        float(losses.actor_loss(moved, flat, obs, H, st.anchor, jnp.asarray(w))),
+        float(jnp.mean(jnp.sum(0.5 * jnp.delete(diff2, drive, axis=1), -1))),
+        rtol=1e-5,
+    )
+    # d loss / d (drive output) = 0: the gradient through the drive head alone vanishes.
+    a0 = networks.actor_apply(st.anchor, obs, H)
+    a = networks.actor_apply(moved, obs, H)
+    g = jax.grad(lambda aa: jnp.mean(jnp.sum(jnp.asarray(w) * (aa - a0) ** 2, -1)))(a)
+    assert float(jnp.max(jnp.abs(g[:, drive]))) == 0.0
+    assert float(jnp.max(jnp.abs(jnp.delete(g, drive, axis=1)))) > 0.0
+
+
 def test_ou_noise_mean_reverts_to_mu():
     x = jnp.zeros((2000, 1))
     key = jax.random.PRNGKey(9)

@@ -28,7 +28,7 @@ class Hyperparams(NamedTuple):
     critic_lr: float = 1e-3
     gamma: float = 0.99
     tau: float = 1e-3
-    anchor_weight: float = 0.0
+    anchor_weight: float = 0.0  # scalar or [act] (one weight per action dimension)
 
 
 def init(

@@ -38,10 +38,11 @@ def actor_loss(actor, critic, obs, heads, anchor=None, anchor_weight=0.0) -> jnp
     With an `anchor` actor (the frozen pre-trained one) and anchor_weight lambda > 0, adds
     lambda * mean_s sum_i (mu_i(s) - mu0_i(s))^2: a pull towards the pre-trained gait that the
     critic's gradient must outweigh (as in TD3+BC), so action dimensions about which the critic
-    knows nothing do not drift under Adam's scale-free steps. lambda = 0 is plain DDPG."""
+    knows nothing do not drift under Adam's scale-free steps. lambda = 0 is plain DDPG.
+    anchor_weight: a scalar or one weight per action dimension [act]."""
     a = networks.actor_apply(actor, obs, heads)
     loss = -jnp.mean(networks.critic_apply(critic, obs, a))
     if anchor is None:
         return loss
     a0 = networks.actor_apply(anchor, obs, heads)
-    return loss + anchor_weight * jnp.mean(jnp.sum((a - a0) ** 2, axis=-1))
+    return loss + jnp.mean(jnp.sum(anchor_weight * (a - a0) ** 2, axis=-1))

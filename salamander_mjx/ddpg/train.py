@@ -40,9 +40,15 @@ class TrainState(NamedTuple):
     ep_qmax: jax.Array  # [num_envs] max Q(s, a) of the running episode
 
 
-def hyperparams(cfg: Config) -> learner.Hyperparams:
+def hyperparams(cfg: Config, spec=None) -> learner.Hyperparams:
+    """The traced hyper-parameters; the anchor weight per action dimension [act]: `anchor_weight`,
+    times `anchor_drive_factor` on the explored action (the drive) of `spec` (default the env's)."""
     d = cfg.ddpg
-    return learner.Hyperparams(d.actor_lr, d.critic_lr, d.gamma, d.tau, d.anchor_weight)
+    if spec is None:
+        from salamander_mjx.env import ACTION_SPEC as spec
+    weight = np.full(len(spec.names), d.anchor_weight, np.float32)
+    weight[spec.exploration] *= d.anchor_drive_factor
+    return learner.Hyperparams(d.actor_lr, d.critic_lr, d.gamma, d.tau, jnp.asarray(weight))
 
 
 def noise_params(cfg: Config, spec):
@@ -108,7 +114,7 @@ class TrainFns(NamedTuple):
 def make_train(cfg: Config, env) -> TrainFns:
     """Pure training functions for `cfg` on `env` (see module docstring)."""
     n, d, t = cfg.train.num_envs, cfg.ddpg, cfg.train
-    hp = hyperparams(cfg)
+    hp = hyperparams(cfg, env.action_spec)
     heads = env.action_spec.tanh_heads
     mu, beta, sigma = noise_params(cfg, env.action_spec)
     v_reset = jax.vmap(env.reset)
