@@ -216,6 +216,10 @@ class DDPGConfig:
                            "OU mean-reversion rate on the drive (paper 0.5; 0.02 holds a gait ~50 s, long "
                            "enough for its 1 s reward to show it) [1/s]", 0.0, 100.0)
     noise_sigma: float = _f(0.1, "OU volatility on the drive (paper) [drive units / sqrt(s)]", 0.0, 10.0)
+    noise_episode_sd: float = _f(0.0,
+                                 "sd of a held drive offset drawn per episode: the drive's OU state restarts "
+                                 "at noise_mu + N(0, sd) at every episode start (0: it runs on across "
+                                 "episodes, as in the paper) [drive units]", 0.0, 10.0)
     noise_sigma_other: float = _f(0.02, "OU volatility on the other 25 normalized actions (paper: 0, no "
                                   "exploration there) [1 / sqrt(s)]", 0.0, 10.0)
 

@@ -119,6 +119,15 @@ def make_train(cfg: Config, env) -> TrainFns:
     mu, beta, sigma = noise_params(cfg, env.action_spec)
     v_reset = jax.vmap(env.reset)
     v_reset_done = jax.vmap(env.reset_done)
+    i_explore = env.action_spec.exploration
+    span = float(env.action_spec.high[i_explore] - env.action_spec.low[i_explore])
+    episode_sd = d.noise_episode_sd * 2.0 / span  # drive units -> normalized
+
+    def episode_noise(x: jax.Array, key: jax.Array, new_episode: jax.Array) -> jax.Array:
+        """Redraw the explored action's OU state, mu + N(0, noise_episode_sd), where an episode
+        starts ([num_envs] bool): each episode explores its own held offset of the drive."""
+        draw = mu[i_explore] + episode_sd * jax.random.normal(key, x.shape[:1], x.dtype)
+        return x.at[:, i_explore].set(jnp.where(new_episode, draw, x[:, i_explore]))
 
     def init(key: jax.Array, actor=None) -> TrainState:
         k_net, k_env, k_run = jax.random.split(key, 3)
@@ -126,11 +135,14 @@ def make_train(cfg: Config, env) -> TrainFns:
         buf = replay.replay_init(d.replay_capacity, env.observation_size, env.action_size)
         env_state = v_reset(jax.random.split(k_env, n))
         z = jnp.zeros(n, jnp.float32)
+        x0 = jnp.broadcast_to(mu, (n, env.action_size)).astype(jnp.float32)
+        if d.noise_episode_sd > 0:
+            x0 = episode_noise(x0, jax.random.fold_in(k_run, 1), jnp.ones(n, bool))
         return TrainState(
             ddpg,
             buf,
             env_state,
-            jnp.broadcast_to(mu, (n, env.action_size)).astype(jnp.float32),
+            x0,
             k_run,
             jnp.int32(0),
             jnp.int32(0),
@@ -166,6 +178,9 @@ def make_train(cfg: Config, env) -> TrainFns:
             **{f"env/{k}": v for k, v in nxt.metrics.items()},
         }
         env_state = v_reset_done(nxt)  # finished envs restart at the start line (terrain kept)
+        if d.noise_episode_sd > 0:  # static: the default run's key stream is unchanged
+            key, k_ep = jax.random.split(key)
+            x = episode_noise(x, k_ep, done)
         ep_return = jnp.where(done, 0.0, ep_return)
         ep_qmax = jnp.where(done, -jnp.inf, ep_qmax)
         env_steps = ts.env_steps + 1
