@@ -235,12 +235,12 @@ def test_anchor_weight_per_dimension_frees_the_drive_only():
     from salamander_mjx.ddpg import train as ddpg_train
 
     cfg = sm.load_config("default", ["ddpg.anchor_weight=0.5", "ddpg.anchor_drive_factor=0"])
-    w = np.asarray(ddpg_train.hyperparams(cfg).anchor_weight)
+    w = np.asarray(ddpg_train.hyperparams(cfg, ACTION_SPEC).anchor_weight)
     drive = ACTION_SPEC.exploration
     assert w.shape == (26,) and w[drive] == 0.0
     np.testing.assert_array_equal(np.delete(w, drive), 0.5)
     cfg3 = sm.load_config("default", ["ddpg.anchor_weight=0.2", "ddpg.anchor_drive_factor=3"])
-    w3 = np.asarray(ddpg_train.hyperparams(cfg3).anchor_weight)
+    w3 = np.asarray(ddpg_train.hyperparams(cfg3, ACTION_SPEC).anchor_weight)
     assert w3[drive] == pytest.approx(0.6) and w3[0] == pytest.approx(0.2)
 
     key = jax.random.PRNGKey(12)

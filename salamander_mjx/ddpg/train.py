@@ -40,12 +40,15 @@ class TrainState(NamedTuple):
     ep_qmax: jax.Array  # [num_envs] max Q(s, a) of the running episode
 
 
-def hyperparams(cfg: Config, spec=None) -> learner.Hyperparams:
+def _normalized_scale(spec) -> np.ndarray:
+    """[act] factor from physical to normalized action units, 2 / (high - low)."""
+    return 2.0 / (spec.high - spec.low)
+
+
+def hyperparams(cfg: Config, spec) -> learner.Hyperparams:
     """The traced hyper-parameters; the anchor weight per action dimension [act]: `anchor_weight`,
-    times `anchor_drive_factor` on the explored action (the drive) of `spec` (default the env's)."""
+    times `anchor_drive_factor` on the explored action (the drive) of the env's action `spec`."""
     d = cfg.ddpg
-    if spec is None:
-        from salamander_mjx.env import ACTION_SPEC as spec
     weight = np.full(len(spec.names), d.anchor_weight, np.float32)
     weight[spec.exploration] *= d.anchor_drive_factor
     return learner.Hyperparams(d.actor_lr, d.critic_lr, d.gamma, d.tau, jnp.asarray(weight))
@@ -54,7 +57,7 @@ def hyperparams(cfg: Config, spec=None) -> learner.Hyperparams:
 def noise_params(cfg: Config, spec):
     """OU (mu, beta, sigma) per action dimension [act], in normalized action units: noise_mu and
     noise_sigma (physical units) on the action `spec.exploration`, noise_sigma_other on the rest."""
-    scale = 2.0 / (spec.high - spec.low)  # physical -> normalized
+    scale = _normalized_scale(spec)
     d, i = cfg.ddpg, spec.exploration
     mu = np.zeros(len(spec.names), np.float32)
     sigma = np.full(len(spec.names), d.noise_sigma_other, np.float32)
@@ -120,8 +123,7 @@ def make_train(cfg: Config, env) -> TrainFns:
     v_reset = jax.vmap(env.reset)
     v_reset_done = jax.vmap(env.reset_done)
     i_explore = env.action_spec.exploration
-    span = float(env.action_spec.high[i_explore] - env.action_spec.low[i_explore])
-    episode_sd = d.noise_episode_sd * 2.0 / span  # drive units -> normalized
+    episode_sd = d.noise_episode_sd * float(_normalized_scale(env.action_spec)[i_explore])
 
     def episode_noise(x: jax.Array, key: jax.Array, new_episode: jax.Array) -> jax.Array:
         """Redraw the explored action's OU state, mu + N(0, noise_episode_sd), where an episode
