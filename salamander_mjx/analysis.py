@@ -3,6 +3,7 @@
 rhythm(params, drives)       intrinsic frequency [Hz] and amplitude of body and limb oscillators
 phase_lags(params, ...)      steady-state phase lag between neighbouring body oscillators [rad]
 trace(cfg, controller, ...)  one recorded rollout: joints, link positions, CPG parameters, terrain
+servo_load(cfg, ctrls, ...)  in mud: speed, servo torque and how often it sits at its limit
 load_run(run_dir)            a training run's config, metrics, episodes, eval (`rundir.load_run`)
 train_run(out, ...)          train a preset (e.g. smoke) into `out` in this process (`training.train_run`)
 """
@@ -15,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from salamander_mjx import cpg, rollout, rundir, terrain, training
+from salamander_mjx import constants, cpg, rollout, rundir, terrain, training
 from salamander_mjx import env as env_lib
 from salamander_mjx import policy as policy_lib
 from salamander_mjx.config import CPGConfig, Config
@@ -107,6 +108,90 @@ def trace(cfg: Config, controller, duration_s: float, **terrain_values) -> dict:
         "reward": np.concatenate([[0.0], reward]),
         "controller": pol.name,
     }
+
+
+class _ServoRecord(NamedTuple):
+    root_z: int  # qpos index of the head link's height
+
+    def record(self, step):
+        d = step.next.pipeline_state
+        return (
+            d.actuator_force,
+            env_lib.girdle_xy(step.next.obs)[:, 1] - env_lib.girdle_xy(step.state.obs)[:, 1],
+            d.qpos[:, self.root_z],
+            env_lib.in_mud(step.state.obs)
+            & env_lib.in_mud(step.next.obs)
+            & step.alive
+            & ~(step.next.done > 0),
+        )
+
+
+def servo_load(
+    cfg: Config, controllers, duration_s: float, *, settle_s: float = 10.0, keys=None, **terrain_values
+):
+    """How hard the servos work in mud: a physics audit of the terrain under given controllers.
+
+    Rolls `controllers` out from the start line on paired starts (as `rollout.run`) and samples the
+    actuators at the end of every control step that starts and ends in mud, after `settle_s`.
+
+    Args:
+      cfg: configuration (its robot's torque limits are the limits tested).
+      controllers: one controller or a sequence (anything `policy.load` accepts, e.g.
+        `policy.fixed(p)`, `policy.by_terrain(g, m)`, "best_switch"); each runs on every start.
+      duration_s: rollout length [s]; settle_s: samples before this time are dropped [s].
+      keys: reset keys [n, 2] (default: one env, PRNGKey(0)).
+      **terrain_values: terrain parameters that differ from the config, scalars (e.g.
+        mud_start=-1e3, mud_end=1e3 for mud everywhere).
+    Returns dict of numpy arrays, one value per controller and start [k, n]: mud_speed [m/s]
+    (girdle midpoint along +y over the sampled steps), mud_time [s] (time sampled),
+    body_saturated / limb_saturated (fraction of samples with |torque| >= 98 % of the group's
+    limit, robot.body_torque / robot.limb_torque), body_torque / limb_torque (mean |torque|
+    [N m]), root_height (mean height of the head link's centre [m]; the mud surface is z = 0).
+    NaN where a run has no sample in mud.
+    """
+    ctrls = [
+        policy_lib.load(c) for c in (controllers if isinstance(controllers, (list, tuple)) else [controllers])
+    ]
+    env = rollout.env_for(cfg)
+    n_steps = rollout.n_steps_for(env, duration_s)
+    first = int(round(settle_s / env.dt))
+    if not 0 <= first < n_steps:
+        raise ValueError(f"servo_load: settle_s={settle_s} leaves no samples in duration_s={duration_s}")
+    n = 1 if keys is None else int(np.shape(keys)[0])
+    tp = terrain.TerrainParams.from_config(cfg.terrain)
+    tp = tp.replace(**{k: jnp.float32(v) for k, v in terrain_values.items()}).batched(n)
+    res = rollout.run(
+        env,
+        tuple(ctrls),
+        n_steps,
+        keys=keys,
+        terrain_params=tp,
+        record=_ServoRecord(int(env.idx.root_qpos) + 2).record,
+    )
+    force, dy, z, mud = res.records  # [T, k n, ...]
+    mask = mud.astype(bool) & (np.arange(n_steps) >= first)[:, None]
+    count = mask.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n_body = constants.N_BODY_JOINTS
+        limit = np.array(
+            [cfg.robot.body_torque] * n_body + [cfg.robot.limb_torque] * (force.shape[-1] - n_body)
+        )
+        at_limit = np.abs(force) >= 0.98 * limit
+
+        def mean(x):  # [T, N] -> [N], over the sampled steps
+            return np.where(count > 0, (x * mask).sum(axis=0) / count, np.nan)
+
+        dy = np.where(mask, dy, 0.0)
+        out = {
+            "mud_speed": np.where(count > 0, dy.sum(axis=0) / (count * env.dt), np.nan),
+            "mud_time": count * env.dt,
+            "body_saturated": mean(at_limit[..., :n_body].mean(axis=-1)),
+            "limb_saturated": mean(at_limit[..., n_body:].mean(axis=-1)),
+            "body_torque": mean(np.abs(force[..., :n_body]).mean(axis=-1)),
+            "limb_torque": mean(np.abs(force[..., n_body:]).mean(axis=-1)),
+            "root_height": mean(z),
+        }
+    return {k: v.reshape(len(ctrls), n) for k, v in out.items()}
 
 
 load_run = rundir.load_run
