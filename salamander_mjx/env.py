@@ -21,7 +21,14 @@ moving faster than task.max_girdle_speed in any substep) ends with outcome bad_s
 the initial state; the other envs are untouched. Ordinary ends (target reached, left the course,
 time limit) set `done`; `reset_done` restarts finished envs (the trainer's auto-reset), and
 rollouts that record whole episodes simply keep stepping and read the outcome of the first end.
-The time limit is reported as `info["truncation"]`, not termination.
+The time limit is reported as `info["time_limit"]` (truncation, not termination).
+
+Brax's training wrappers work unchanged on it (`brax.training.agents.ppo` / `sac`, tests/test_brax.py):
+the env's own bookkeeping uses info keys that Brax does not (`episode_step`, `time_limit`, not
+Brax's `steps` and `truncation`), the previous girdle position is read from the observation, and
+the physics time tells a fresh episode: a step that starts from `pipeline_state.time == 0` (after
+`reset`, an in-place reset, or Brax's `AutoResetWrapper` putting back the first pipeline state and
+observation) restarts the CPG from `info["start_cpg"]`, the oscillator state the episode began with.
 """
 
 from __future__ import annotations
@@ -205,9 +212,9 @@ class SalamanderEnv(Env):
             "cpg": cs,
             "terrain": tp,
             "params": jnp.zeros(cpg.N_PARAMS, jnp.float32),
-            "prev_xy": xy,
-            "steps": jnp.int32(0),
-            "truncation": jnp.float32(0.0),
+            "start_cpg": cs,  # the oscillators at t = 0, for a restart from an outside auto-reset
+            "episode_step": jnp.int32(0),
+            "time_limit": jnp.float32(0.0),
             "reached": jnp.float32(0.0),
             "bad_state": jnp.float32(0.0),
             "outcome": jnp.int32(RUNNING),
@@ -245,6 +252,7 @@ class SalamanderEnv(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control interval: n_substeps of (CPG step, servo targets, mud, mjx.step)."""
+        state = self._episode_start(state)
         params = cpg.from_action(action)
         u = cpg.unpack(params, self.cfg.cpg)
         data, cs, peak = self._integrate(
@@ -252,12 +260,25 @@ class SalamanderEnv(Env):
         )
         return self._finish_step(state, params, data, cs, peak)
 
+    @staticmethod
+    def _episode_start(state: State) -> State:
+        """One env: at physics time 0 the episode starts here, so the CPG starts from the episode's
+        start state and the step count from 0, whoever reset the physics (this env's `reset`, its
+        in-place reset of a bad state, or a wrapper such as Brax's AutoResetWrapper, which restores
+        only `pipeline_state` and `obs`)."""
+        fresh = state.pipeline_state.time <= 0.0
+        info = state.info
+        cs = jax.tree.map(lambda a, b: jnp.where(fresh, a, b), info["start_cpg"], info["cpg"])
+        step = jnp.where(fresh, 0, info["episode_step"]).astype(jnp.int32)
+        return state.replace(info={**info, "cpg": cs, "episode_step": step})
+
     def step_batch(self, state: State, action: jax.Array) -> State:
         """`jax.vmap(step)` for a batch (state leaves [num_envs, ...], action [num_envs, 26]), built
         as a scan over substeps of the batched substep rather than a vmap of the scan: the same
         computation, traced in one pass (vmap of a scan traces its body and then batches its
         jaxpr again; measured: the training chunk traces in 2.85 s instead of 3.65 s,
         docs/performance.md)."""
+        state = jax.vmap(self._episode_start)(state)
         params = jax.vmap(cpg.from_action)(action)
         u = jax.vmap(lambda p: cpg.unpack(p, self.cfg.cpg))(params)
         tp = state.info["terrain"]
@@ -277,9 +298,10 @@ class SalamanderEnv(Env):
         info = state.info
         tp = info["terrain"]
         xy = self._girdle_xy(data)
-        vel = (xy - info["prev_xy"]) / self.ctrl_dt
-        reward = task_reward(self.cfg.task.reward, xy, info["prev_xy"], self.ctrl_dt)
-        steps = info["steps"] + 1
+        prev_xy = girdle_xy(state.obs)  # where this step started (also after an outside reset)
+        vel = (xy - prev_xy) / self.ctrl_dt
+        reward = task_reward(self.cfg.task.reward, xy, prev_xy, self.ctrl_dt)
+        steps = info["episode_step"] + 1
 
         bad = ~(
             _all_finite(data.qpos)
@@ -311,7 +333,8 @@ class SalamanderEnv(Env):
         pick = lambda a, b: jnp.where(bad, a, b)  # noqa: E731
         data = jax.tree.map(pick, fresh.pipeline_state, data)
         cs = jax.tree.map(pick, fresh.info["cpg"], cs)
-        xy = jnp.where(bad, fresh.info["prev_xy"], xy)
+        start_cpg = jax.tree.map(pick, fresh.info["start_cpg"], info["start_cpg"])
+        xy = jnp.where(bad, girdle_xy(fresh.obs), xy)
         vel = jnp.where(bad, 0.0, vel)
         reward = jnp.where(bad, 0.0, reward)
         obs = self._obs(tp, data, xy, vel)
@@ -320,14 +343,15 @@ class SalamanderEnv(Env):
             **info,
             "cpg": cs,
             "params": params,
-            "prev_xy": xy,
-            "steps": jnp.where(bad, 0, steps).astype(jnp.int32),
-            "truncation": truncated.astype(jnp.float32),
+            "start_cpg": start_cpg,
+            "episode_step": jnp.where(bad, 0, steps).astype(jnp.int32),
+            "time_limit": truncated.astype(jnp.float32),
             "reached": reached.astype(jnp.float32),
             "bad_state": bad.astype(jnp.float32),
             "outcome": outcome,
         }
         metrics = {
+            **state.metrics,  # keys a wrapper added (Brax's EvalWrapper: "reward") stay
             "progress": xy[1],
             "speed": jnp.linalg.norm(vel),
             "in_mud": terrain.terrain_kind(tp, self.terrain_y(data)).astype(jnp.float32),

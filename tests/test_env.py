@@ -160,8 +160,8 @@ def test_a_girdle_thrown_across_the_course_is_an_exploding_state(small_env, batc
     """A blow-up that is over by the end of the control step (measured in training: the girdle
     thrown 16 m in 1 s) still counts: here a 1 m jump of env 2's previous position."""
     s = _reset(small_env, batched_reset)
-    prev = s.info["prev_xy"].at[2, 1].add(-1.0)
-    out = batched_step(s.replace(info={**s.info, "prev_xy": prev}), _actions())
+    obs = s.obs.at[2, sm.env._XY.start + 1].add(-1.0)  # the observed girdle y: where the step starts
+    out = batched_step(s.replace(obs=obs), _actions())
     np.testing.assert_array_equal(np.asarray(out.info["bad_state"]), [0, 0, 1, 0])
     assert float(out.reward[2]) == 0.0 and np.all(np.isfinite(np.asarray(out.obs)))
 
@@ -256,7 +256,7 @@ def test_outcome_is_set_once_by_the_env(small_env, batched_step, batched_reset):
     )
     out = jax.jit(jax.vmap(e.step))(jax.vmap(e.reset)(jax.random.split(jax.random.PRNGKey(0), N)), a)
     np.testing.assert_array_equal(np.asarray(out.info["outcome"]), [sm.env.TIME_LIMIT] * N)
-    assert np.all(np.asarray(out.done) == 1.0) and np.all(np.asarray(out.info["truncation"]) == 1.0)
+    assert np.all(np.asarray(out.done) == 1.0) and np.all(np.asarray(out.info["time_limit"]) == 1.0)
     # PAPER_GROUND on firm ground walks past a target 0.1 m ahead within a few seconds.
     e = sm.make_env(
         sm.load_config(
@@ -278,7 +278,7 @@ def test_outcome_is_set_once_by_the_env(small_env, batched_step, batched_reset):
         if float(s.done):
             break
     assert int(s.info["outcome"]) == sm.env.REACHED and float(sm.env.girdle_y(s.obs)) >= 0.1
-    assert float(s.info["truncation"]) == 0.0
+    assert float(s.info["time_limit"]) == 0.0
 
 
 def test_reset_done_restarts_finished_envs_only(small_env, batched_step, batched_reset):

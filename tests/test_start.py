@@ -74,7 +74,7 @@ def test_girdle_speed_guard_checks_every_substep():
         s = step(s, a)
     u = cpg.unpack(cpg.PAPER_GROUND, base.cpg)
     data, _, peak = env._integrate(u, s.info["terrain"], s.pipeline_state, s.info["cpg"], env.n_substeps)
-    mean = float(np.linalg.norm(np.asarray(env._girdle_xy(data) - s.info["prev_xy"]))) / env.dt
+    mean = float(np.linalg.norm(np.asarray(env._girdle_xy(data) - sm.env.girdle_xy(s.obs)))) / env.dt
     peak_girdle = float(peak[1])
     assert peak_girdle > 1.3 * mean > 0
     limit = 0.5 * (mean + peak_girdle)

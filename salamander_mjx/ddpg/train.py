@@ -6,7 +6,7 @@
                                           each followed by `ddpg.updates_per_step` gradient updates
 `pretrain(cfg, env, key)` fits the actor to the env's pre-training set (`env.pretrain_dataset`).
 The agent knows only the Brax Env API (observation and action sizes, `reset`, `step_batch`,
-`reset_done`, `done`, `reward`, `info["truncation"]`, `info["bad_state"]`, `metrics`) and the
+`reset_done`, `done`, `reward`, `info["time_limit"]`, `info["bad_state"]`, `metrics`) and the
 env's `action_spec` (output heads, ranges, which action the OU noise drives). The impure outer
 loop (progress, logs, checkpoints, signals, evaluation) is `salamander_mjx.training`.
 """
@@ -160,7 +160,7 @@ def make_train(cfg: Config, env) -> TrainFns:
         a = jnp.clip(a_pi + x, -1.0, 1.0)
         nxt = env.step_batch(s, a)
         bad = nxt.info["bad_state"] > 0
-        truncated = nxt.info["truncation"] > 0
+        truncated = nxt.info["time_limit"] > 0
         done = nxt.done > 0
         terminated = (done & ~truncated).astype(jnp.float32)
         # A step that ended in an exploding state is not learned from (its next state is a reset).
