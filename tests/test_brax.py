@@ -1,14 +1,20 @@
 """Brax's own training stack on the registered env: its wrappers, PPO and SAC, unchanged."""
 
+import json
+import pathlib
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from brax import envs
 from brax.envs.wrappers import training as brax_wrappers
 
 import salamander_mjx as sm
 from tests.conftest import SMALL
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -37,50 +43,23 @@ def test_brax_auto_reset_restarts_the_episode_as_reset_does(tiny_cfg):
     assert int(np.asarray(s.info["episode_step"])[0]) == 3  # the env's own count, restarted
 
 
-def _finite_tree(tree):
-    return all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(tree))
-
-
-def test_brax_ppo_trains_on_the_registered_env(tiny_cfg):
-    from brax.training.agents.ppo import train as ppo
-
-    env = envs.get_environment("salamander", config=tiny_cfg)
-    make_policy, params, metrics = ppo.train(
-        environment=env,
-        num_timesteps=64,
-        episode_length=8,
-        num_envs=4,
-        batch_size=4,
-        num_minibatches=1,
-        unroll_length=4,
-        num_updates_per_batch=1,
-        num_evals=1,
-        num_eval_envs=4,
-        seed=0,
+def _train(agent: str) -> dict:
+    proc = subprocess.run(
+        [sys.executable, "-m", "tests._brax_train", agent],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=1200,
     )
-    assert np.isfinite(float(metrics["eval/episode_reward"]))
-    assert _finite_tree(params)
-    act, _ = make_policy(params, deterministic=True)(jnp.zeros((1, sm.env.OBS_SIZE)), jax.random.PRNGKey(0))
-    assert act.shape == (1, sm.cpg.N_PARAMS) and np.all(np.abs(np.asarray(act)) <= 1.0)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def test_brax_sac_trains_on_make_env(tiny_cfg):
-    from brax.training.agents.sac import train as sac
-
-    make_policy, params, metrics = sac.train(
-        environment=sm.make_env(tiny_cfg),
-        num_timesteps=64,
-        episode_length=8,
-        num_envs=4,
-        batch_size=8,
-        min_replay_size=16,
-        max_replay_size=256,
-        grad_updates_per_step=1,
-        num_evals=1,
-        num_eval_envs=4,
-        seed=0,
-    )
-    assert np.isfinite(float(metrics["eval/episode_reward"]))
-    assert _finite_tree(params)
-    act, _ = make_policy(params, deterministic=True)(jnp.zeros((1, sm.env.OBS_SIZE)), jax.random.PRNGKey(0))
-    assert act.shape == (1, sm.cpg.N_PARAMS) and np.all(np.abs(np.asarray(act)) <= 1.0)
+@pytest.mark.parametrize("agent", ["ppo", "sac"])
+def test_brax_agent_trains_on_the_env(agent):
+    """PPO on `envs.get_environment("salamander")`, SAC on `sm.make_env`: Brax's own trainers,
+    unchanged, a few steps on a tiny config (each in its own process: tests/_brax_train.py)."""
+    r = _train(agent)
+    assert np.isfinite(r["eval_reward"]), r
+    assert r["params_finite"], r
+    assert r["action_shape"] == [1, sm.cpg.N_PARAMS] and r["action_max_abs"] <= 1.0, r

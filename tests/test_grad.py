@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import salamander_mjx as sm
+from salamander_mjx import gradients
 
 N_STEPS = 10  # 0.1 s: contact is smooth enough over this horizon for gradients to match differences
 
@@ -25,20 +26,15 @@ def progress_fns():
             "task.reset_limb_jitter=0",
         ],
     )
-    env = sm.make_env(cfg)
     # Shallow mud (5 mm): the feet stand on its bottom, where the mud friction acts, within 0.1 s
     # (in the default 10 cm mud the mud's resistance still carries them then).
-    base = sm.terrain.TerrainParams.from_config(cfg.terrain).replace(
-        mud_start=jnp.float32(-10.0), mud_depth=jnp.float32(0.005)
-    )
+    f = gradients.mud_progress(cfg, N_STEPS * cfg.sim.ctrl_dt, mud_start=-10.0, mud_depth=0.005)
 
     def progress(params, mud_friction, mud_drag_foot):
         """Girdle progress [m] in 0.1 s of mud from the start line under fixed CPG params [26]."""
-        tp = base.replace(mud_friction=mud_friction, mud_drag_foot=mud_drag_foot)
-        s0 = env.reset(jax.random.PRNGKey(0), tp)
-        a = sm.cpg.to_action(params)
-        s, _ = jax.lax.scan(lambda s, _: (env.step(s, a), None), s0, None, length=N_STEPS)
-        return sm.env.girdle_y(s.obs) - sm.env.girdle_y(s0.obs)
+        return f(
+            params, {"mud_friction": mud_friction, "mud_drag_foot": mud_drag_foot}, jax.random.PRNGKey(0)
+        )
 
     x0 = (jnp.asarray(sm.cpg.PAPER_GROUND), jnp.float32(0.3), jnp.float32(8000.0))
     return jax.jit(progress), jax.jit(jax.grad(progress, argnums=(0, 1, 2))), x0
@@ -72,3 +68,9 @@ def test_grad_matches_central_finite_differences(progress_fns, name, eps):
     fd = (float(f(*plus)) - float(f(*minus))) / (2 * eps)
     assert abs(fd) > 0.0, (name, fd)
     assert abs(analytic - fd) <= 0.05 * abs(fd), (name, analytic, fd)
+
+
+def test_outside_the_differentiable_mode_is_refused_in_one_line():
+    cfg = sm.load_config("default")  # iterations 2, elliptic cones
+    with pytest.raises(ValueError, match="sim.iterations=1 and sim.cone=pyramidal"):
+        gradients.mud_progress(cfg, 0.1)
