@@ -91,6 +91,12 @@ def main(argv=None) -> int:
                 f"{h:9g} {v:14s} {within:17.2f} {np.nanmedian(errs):14.3g} {mean['grad']:+11.3e} "
                 f"{mean['fd']:+11.3e} {mean['fd_half']:+11.3e} {nan:4d}"
             )
+    _plot(rows, horizons, variables, out / "grad_check.png")
+    print(f"wrote {out / 'grad_check.csv'}, {out / 'grad_check.png'}")
+    return 0
+
+
+def _plot(rows, horizons, variables, path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,9 +104,16 @@ def main(argv=None) -> int:
 
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for v in variables:
-        ax.plot(
-            horizons, [max(summary[(h, v)][1], 1e-6) for h in horizons], "o-", label=f"{v} (median of starts)"
-        )
+        ys = []
+        for h in horizons:  # median over the starts where the function moves at all
+            errs = [
+                r["rel_err"]
+                for r in rows
+                if r["horizon_s"] == h and r["variable"] == v and r["start"] >= 0 and r["fd"] != 0
+            ]
+            ys.append(max(float(np.median(errs)), 1e-7) if errs else np.nan)
+        label = f"{v} (median of starts)" if np.isfinite(ys).any() else f"{v}: gradient and FD both 0"
+        ax.plot(horizons, ys, "o-", label=label)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.axhline(0.05, color="grey", lw=0.8, ls="--")
@@ -109,9 +122,8 @@ def main(argv=None) -> int:
     ax.set_title("jax.grad through MJX vs central differences", fontsize=10)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "grad_check.png", dpi=110)
-    print(f"wrote {out / 'grad_check.csv'}, {out / 'grad_check.png'}")
-    return 0
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
