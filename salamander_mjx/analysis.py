@@ -158,8 +158,7 @@ def servo_load(
     if not 0 <= first < n_steps:
         raise ValueError(f"servo_load: settle_s={settle_s} leaves no samples in duration_s={duration_s}")
     n = 1 if keys is None else int(np.shape(keys)[0])
-    tp = terrain.TerrainParams.from_config(cfg.terrain)
-    tp = tp.replace(**{k: jnp.float32(v) for k, v in terrain_values.items()}).batched(n)
+    tp = terrain.TerrainParams.from_config(cfg.terrain).batched(n, **terrain_values)
     res = rollout.run(
         env,
         tuple(ctrls),
