@@ -65,10 +65,14 @@ class _TraceRecord(NamedTuple):
             d.xpos[:, np.asarray(self.link_bodies), :2],
             env_lib.girdle_xy(s.obs),
             env_lib.in_mud(s.obs),
+            d.qpos,
         )
 
     def record(self, step):
         return (*self.snapshot(step.next), cpg.from_action(step.action), step.next.reward)
+
+
+_N_SNAPSHOT = 5  # fields of _TraceRecord.snapshot
 
 
 def trace(cfg: Config, controller, duration_s: float, **terrain_values) -> dict:
@@ -80,7 +84,7 @@ def trace(cfg: Config, controller, duration_s: float, **terrain_values) -> dict:
     Returns dict of numpy arrays: time [T], joints [T, 10] joint angles [rad] (6 body, then 4
     limbs unwrapped), link_xy [T, 7, 2] link positions [m], girdle_xy [T, 2], params [T, 26]
     (physical, the CPG parameters in force; row 0 repeats row 1), terrain [T] (0 ground, 1 mud),
-    reward [T] (row 0 is 0).
+    reward [T] (row 0 is 0), qpos [T, nq] (the whole state's positions, for `render.frames`).
     """
     pol = policy_lib.load(controller)
     env = rollout.env_for(cfg)
@@ -95,8 +99,10 @@ def trace(cfg: Config, controller, duration_s: float, **terrain_values) -> dict:
         record=rec.record,
         initial=rec.snapshot,
     )
-    q, links, gxy, mud = (np.concatenate([f[None, 0], o[:, 0]]) for f, o in zip(res.initial, res.records[:4]))
-    params, reward = res.records[4][:, 0], res.records[5][:, 0]
+    q, links, gxy, mud, qpos = (
+        np.concatenate([f[None, 0], o[:, 0]]) for f, o in zip(res.initial, res.records[:_N_SNAPSHOT])
+    )
+    params, reward = res.records[_N_SNAPSHOT][:, 0], res.records[_N_SNAPSHOT + 1][:, 0]
     q[:, 6:] = np.unwrap(q[:, 6:], axis=0)
     return {
         "time": np.arange(len(q)) * env.dt,
@@ -105,6 +111,7 @@ def trace(cfg: Config, controller, duration_s: float, **terrain_values) -> dict:
         "girdle_xy": gxy,
         "params": np.concatenate([params[:1], params]),
         "terrain": mud.astype(np.int32),
+        "qpos": qpos,
         "reward": np.concatenate([[0.0], reward]),
         "controller": pol.name,
     }

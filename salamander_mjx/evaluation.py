@@ -14,7 +14,7 @@ from typing import Sequence
 import jax
 import numpy as np
 
-from salamander_mjx import cpg, rollout
+from salamander_mjx import cpg, rollout, terrain
 from salamander_mjx import env as env_lib
 from salamander_mjx.config import Config
 from salamander_mjx.env import SalamanderEnv
@@ -32,6 +32,8 @@ def _record(step: rollout.Step):
         "params": cpg.from_action(step.action),
         "mud": env_lib.in_mud(step.state.obs),
         "xy": env_lib.girdle_xy(nxt.obs),
+        "dy": env_lib.girdle_y(nxt.obs) - env_lib.girdle_y(step.state.obs),
+        "bad": nxt.info["outcome"] == env_lib.BAD_STATE,
         "flipped": nxt.metrics["uprightness"] < 0.0,
     }
 
@@ -41,7 +43,11 @@ def _y0(s0):
 
 
 def evaluate(
-    cfg: Config, policies: Policy | Sequence[Policy], n_episodes: int, env: SalamanderEnv | None = None
+    cfg: Config,
+    policies: Policy | Sequence[Policy],
+    n_episodes: int,
+    env: SalamanderEnv | None = None,
+    terrain_values: dict | None = None,
 ):
     """Deterministic episodes from the start line for each policy (paired starts, one rollout).
 
@@ -50,6 +56,8 @@ def evaluate(
       policies: a `Policy` or a sequence of them.
       n_episodes: episodes per policy.
       env: the env to use (default: the shared one for cfg).
+      terrain_values: terrain parameters (scalars, names of `TerrainConfig`) that differ from the
+        config's, e.g. {"mud_friction": 0.6}; passed to the compiled rollout as data (no recompile).
     Returns:
       one dict per policy (a single dict for a single policy): success_rate, reached [n], outcome
       (the fraction of episodes of each of OUTCOME_KEYS, from the env's `info["outcome"]`),
@@ -57,14 +65,19 @@ def evaluate(
       own), progress [n] (y at the episode's end minus at the start [m]; an exploded episode ends
       where it was one step before its reset), time_to_target [n] [s] (nan if not reached),
       mean_params_ground / mean_params_mud [26] (physical units, Table 1 order; nan if that
-      terrain was never seen), trace (xy [T, n, 2], drive [T, n], NaN after each episode's end).
+      terrain was never seen), speed_ground / speed_mud [n] (mean forward speed [m/s] over the
+      episode's control steps that began on that terrain; nan if none), trace (xy [T, n, 2],
+      drive [T, n], NaN after each episode's end).
     """
     single = isinstance(policies, Policy)
     pols = (policies,) if single else tuple(policies)
     env = env or rollout.env_for(cfg)
     n_steps = int(round(cfg.task.episode_length_s / env.dt))
     keys = jax.random.split(jax.random.PRNGKey(cfg.seed), n_episodes)
-    res = rollout.run(env, pols, n_steps, keys=keys, record=_record, initial=_y0)
+    tp = None
+    if terrain_values:
+        tp = terrain.TerrainParams.from_config(cfg.terrain).batched(n_episodes, **terrain_values)
+    res = rollout.run(env, pols, n_steps, keys=keys, terrain_params=tp, record=_record, initial=_y0)
     out = [
         _episode_results(
             env,
@@ -98,6 +111,11 @@ def _episode_results(env: SalamanderEnv, o: dict, y0: np.ndarray) -> dict:
         cnt = w.sum(axis=(0, 1))
         return np.where(cnt > 0, (o["params"] * w).sum(axis=(0, 1)) / np.maximum(cnt, 1), np.nan)
 
+    def speed(mask):  # steps that began on the terrain, before the end, not an explosion's reset
+        w = mask & alive & ~o["bad"]
+        with np.errstate(invalid="ignore"):
+            return (o["dy"] * w).sum(axis=0) / (w.sum(axis=0) * env.dt)
+
     drive = env.action_spec.exploration
     return {
         "success_rate": float(reached.mean()),
@@ -109,6 +127,8 @@ def _episode_results(env: SalamanderEnv, o: dict, y0: np.ndarray) -> dict:
         "time_to_target": np.where(reached, (last + 1) * env.dt, np.nan),
         "mean_params_ground": mean_params(~mud),
         "mean_params_mud": mean_params(mud),
+        "speed_ground": speed(~mud),
+        "speed_mud": speed(mud),
         "trace": {
             "xy": np.where((alive & ~(o["outcome"] == env_lib.BAD_STATE))[..., None], xy, np.nan),
             "drive": np.where(alive, o["params"][:, :, drive], np.nan),

@@ -540,3 +540,122 @@ def seeds_success(summary: dict):
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+# ----- the results report (experiments/reproduce.py) -----------------------------------------
+def _running_mean(y, k: int):
+    y = np.asarray(y, float)
+    k = max(1, min(k, len(y)))
+    return np.convolve(y, np.ones(k) / k, mode="valid") if len(y) else y
+
+
+def seeds_training(runs: dict):
+    """Fig. 9-11 analogues for several runs ({label: `rundir.load_run` dict}): pre-training loss
+    per epoch, total reward per episode and max Q per episode (running means of 1/20 of the
+    episodes), one line per run."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    for j, (label, run) in enumerate(runs.items()):
+        c = f"C{j}"
+        loss = run["pretrain_loss"]
+        if len(loss):
+            axes[0].semilogy(np.arange(1, len(loss) + 1), loss, color=c, label=label)
+        ep = run["episodes"]
+        for ax, (col, _, _) in zip(axes[1:], _EPISODE_PANELS):
+            if len(ep) and col in ep:
+                y = ep[col].to_numpy(float)
+                ax.plot(y, ".", color=c, ms=1.5, alpha=0.25)
+                k = max(1, len(y) // 20)
+                ax.plot(
+                    np.arange(len(_running_mean(y, k))) + k // 2, _running_mean(y, k), color=c, label=label
+                )
+    axes[0].set(xlabel="epoch", ylabel="MSE (normalized actions)", title="pre-training loss (Fig. 9)")
+    axes[1].set(
+        xlabel="episode (order of completion)", ylabel="total reward", title="reward per episode (Fig. 10)"
+    )
+    axes[2].set(xlabel="episode (order of completion)", ylabel="max Q", title="max Q per episode (Fig. 11)")
+    for ax in axes:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def joint_traces_compare(traces: list, cfg):
+    """Fig. 14 analogue: the 6 body joint angles and the 4 cumulative limb angles against time for
+    each recorded rollout (`analysis.trace`), one column each, the entry into mud marked."""
+    plt = _plt()
+    k = len(traces)
+    fig, axes = plt.subplots(2, k, figsize=(6 * k, 6), sharex=True, squeeze=False)
+    for j, tr in enumerate(traces):
+        t = tr["time"]
+        a1, a2 = axes[0, j], axes[1, j]
+        for i in range(6):
+            a1.plot(t, tr["joints"][:, i] + 0.6 * i, lw=0.7, label=f"joint {i + 1}")
+        for i, n in enumerate(C.LIMB_NAMES):
+            a2.plot(t, tr["joints"][:, 6 + i] - tr["joints"][0, 6 + i], lw=0.9, label=n)
+        entry = np.flatnonzero(tr["terrain"] > 0)
+        for ax in (a1, a2):
+            if len(entry):
+                ax.axvline(t[entry[0]], color="saddlebrown", ls="--", lw=1.2, label="enters mud")
+                ax.axvspan(t[entry[0]], t[-1], color="saddlebrown", alpha=0.08)
+        a1.set_title(tr["controller"])
+        a1.set_ylabel("body joint angle + 0.6 k [rad]")
+        a2.set_ylabel("cumulative limb angle [rad]")
+        a2.set_xlabel("time [s]")
+        a2.legend(fontsize=7, ncol=3)
+    axes[0, 0].legend(fontsize=6, ncol=2, loc="upper right")
+    fig.suptitle(f"joint traces, ground to mud at y = {cfg.terrain.mud_start:g} m (Fig. 14)")
+    fig.tight_layout()
+    return fig
+
+
+def outcome_success(rows: list, title: str):
+    """Success of each outcome row (`report.outcomes`) with its binomial s.e.; per-seed rates of a
+    pooled row as dots."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4))
+    x = np.arange(len(rows))
+    colors = ["gray", "tan", "saddlebrown", "peru", "tab:blue", "tab:green"]
+    ax.bar(
+        x,
+        [r["success"] for r in rows],
+        yerr=[r["success_se"] for r in rows],
+        capsize=3,
+        color=[colors[i % len(colors)] for i in x],
+    )
+    for i, r in enumerate(rows):
+        if r.get("per_seed_success"):
+            ax.plot(np.full(len(r["per_seed_success"]), i), r["per_seed_success"], "k.", ms=5)
+    ax.set_xticks(x, [r["label"] for r in rows], rotation=20, ha="right", fontsize=8)
+    ax.set_ylim(0, 1)
+    n = min(r["episodes"] for r in rows)
+    ax.set_ylabel(f"reached the target (>= {n} episodes; bars 1 s.e.)")
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def heldout_success(axis: str, points: list):
+    """Success against one terrain parameter: points = [(value, rows, trained: bool)], one line per
+    row name, error bars 1 s.e.; the trained value marked."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    points = sorted(points, key=lambda p: p[0])
+    names = [r["name"] for r in points[0][1]]
+    for j, name in enumerate(names):
+        xs = [p[0] for p in points]
+        rs = [next(r for r in p[1] if r["name"] == name) for p in points]
+        ax.errorbar(
+            xs,
+            [r["success"] for r in rs],
+            yerr=[r["success_se"] for r in rs],
+            marker="o",
+            capsize=3,
+            label=rs[0]["label"],
+            color=f"C{j}",
+        )
+    for v, _, trained in points:
+        if trained:
+            ax.axvline(v, color="k", ls=":", lw=1, label="trained value")
+    ax.set_ylim(-0.02, 1.02)
+    return _labelled(fig, ax, f"terrain.{axis}", "reached the target", f"held-out: success against {axis}")

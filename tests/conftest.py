@@ -4,6 +4,7 @@ import os
 import pathlib
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering (tests/test_reproduce.py); before mujoco
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

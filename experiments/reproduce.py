@@ -1,0 +1,429 @@
+"""The paper's evidence from one command: train (or reuse) >= 3 seeds, evaluate, render, report.
+
+    python -m experiments.reproduce [--quick] [--out DIR] [--runs DIR] [--seeds 0,1,2]
+                                    [--episodes N] [--heldout SPEC] [--config NAME] [key=value ...]
+
+Writes DIR/results.md (default DIR = docs) and its figures and data under DIR/results/:
+  table1.csv            Table 1 side by side: paper ground / mud, ours ground / mud (the policy's
+                        mean output per terrain over the eval episodes, mean and sd over seeds)
+  training.png          Fig. 9-11 analogues (pre-training loss, reward and max Q per episode), all seeds
+  strip_<gait>.png      Fig. 12 / 13 analogues: rendered snapshots of the fixed gait and the policy
+  <gait>.gif            the same rollouts animated (one frame per control step)
+  joints.png            Fig. 14 analogue: body joints and cumulative limb angles, fixed vs adapted
+  outcomes.png, heldout_<axis>.png, results.json (every figure in the tables), stages/*.json
+--runs DIR holds the training runs (DIR/seed-<s>, default runs/reproduce): finished seeds are reused,
+a stopped one resumed (`training.train_seeds`); a finished run whose config differs from the one
+asked for is refused. Every evaluation stage is saved under DIR/results/stages/ as it finishes and
+reused by a re-run with the same inputs, so an interrupted run loses at most the stage in progress.
+--heldout "mud_friction=0.15,0.6;mud_start=1.5,2.5": terrain values the policy was not trained on
+(each a separate condition; the training uses one terrain, the config's).
+--quick: the smoke config, 3 seeds of a few steps, 4 episodes, one held-out condition, small
+frames: the whole pipeline in a few minutes (tests/test_reproduce.py).
+Without an OpenGL library the rendered figures are skipped with a one-line message and everything
+else is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import pathlib
+import platform
+import sys
+import time
+
+import numpy as np
+
+DEFAULT_HELDOUT = "mud_friction=0.15,0.6;mud_drag_foot=5000,12000;mud_start=1.5,2.5"
+QUICK_HELDOUT = "mud_friction=0.6"
+
+HELDOUT_FIXED = ("paper_ground", "paper_mud", "paper_switch")
+"""Fixed gaits of the held-out tables (beside the policy): both Table 1 columns held fixed and
+Table 1's terrain switch (the best switch is left out there to keep the full run within 90 min)."""
+
+
+def parse_heldout(spec: str) -> list[tuple[str, float]]:
+    """'a=1,2;b=3' -> [("a", 1.0), ("a", 2.0), ("b", 3.0)]; raises ValueError naming the part."""
+    out = []
+    for part in (p.strip() for p in spec.split(";")):
+        if not part:
+            continue
+        name, sep, vals = part.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"--heldout: {part!r}: expected name=v1,v2 (e.g. mud_friction=0.15,0.6)")
+        try:
+            values = [float(v) for v in vals.split(",") if v.strip()]
+        except ValueError:
+            raise ValueError(f"--heldout: {part!r}: the values must be numbers") from None
+        if not values:
+            raise ValueError(f"--heldout: {part!r}: no values")
+        out += [(name.strip(), v) for v in values]
+    return out
+
+
+class Stages:
+    """Evaluation results saved as they finish (DIR/stages/<name>.json), keyed by their inputs."""
+
+    def __init__(self, root: pathlib.Path, inputs: dict):
+        self.root = root / "stages"
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.key = hashlib.sha256(json.dumps(inputs, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        self.timings: dict[str, float] = {}
+
+    def get(self, name: str, fn):
+        from salamander_mjx import rundir
+
+        path = self.root / f"{name}.json"
+        if path.is_file():
+            saved = rundir.load_json(path)
+            if saved.get("key") == self.key:
+                self.timings[name] = saved["wall_s"]
+                return saved["value"]
+        t = time.perf_counter()
+        value = fn()
+        wall = time.perf_counter() - t
+        rundir.save_json(path, {"key": self.key, "wall_s": wall, "value": value})
+        self.timings[name] = wall
+        return rundir.load_json(path)["value"]  # the JSON form, as a re-run would see it
+
+
+def check_runs(cfg, runs_dir: pathlib.Path, seeds) -> None:
+    """Refuse a finished run whose config differs from `cfg` (other than its seed)."""
+    from salamander_mjx import config as C
+    from salamander_mjx import rundir, training
+
+    want = C.to_dict(cfg)
+    for s in seeds:
+        run = rundir.RunDir(runs_dir / f"seed-{s}")
+        if run.is_run():  # fields added since the run was made take their defaults, as on resume
+            have = {**C.to_dict(C.from_dict(run.config())), "seed": want["seed"]}
+            d = training.config_diff(have, want)
+            if d:
+                d = d.replace("in the checkpoint", "in the run").replace("in config.yaml", "asked for")
+                raise ValueError(
+                    f"{run.path}: its config differs from the one asked for ({d}); "
+                    "pass another --runs or the same overrides"
+                )
+
+
+def _trace_json(tr: dict) -> dict:
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in tr.items()}
+
+
+def _trace_np(tr: dict) -> dict:
+    return {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in tr.items()}
+
+
+def machine() -> dict:
+    import jax
+    import mujoco
+
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "mujoco": mujoco.__version__,
+        "devices": [str(d) for d in jax.devices()],
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="toy size, the whole pipeline in minutes")
+    ap.add_argument("--out", default="docs", help="where results.md and results/ go (default docs)")
+    ap.add_argument(
+        "--runs", default=None, help="training runs (default runs/reproduce, runs/reproduce-quick)"
+    )
+    ap.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds (>= 3 for the report)")
+    ap.add_argument("--episodes", type=int, default=None, help="eval episodes per row (default 128; quick 4)")
+    ap.add_argument("--heldout", default=None, help=f"held-out terrain (default {DEFAULT_HELDOUT!r})")
+    ap.add_argument("--config", default=None, help="training config (default: default; quick: smoke)")
+    ap.add_argument("--no-render", action="store_true", help="skip the rendered figures")
+    ap.add_argument("overrides", nargs="*", help="config overrides, e.g. terrain.mud_friction=0.3")
+    args = ap.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--seeds is {args.seeds!r}; expected comma-separated integers, e.g. 0,1,2")
+    episodes = args.episodes if args.episodes is not None else (4 if args.quick else 128)
+    if episodes < 1:
+        ap.error(f"--episodes is {episodes}; expected a positive count")
+    try:
+        heldout = parse_heldout(args.heldout or (QUICK_HELDOUT if args.quick else DEFAULT_HELDOUT))
+    except ValueError as e:
+        ap.error(str(e))
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless rendering
+    from experiments._setup import cli_config, set_cpu_devices, setup_jax
+
+    set_cpu_devices()
+    setup_jax()
+    cfg = cli_config(args.config or ("smoke" if args.quick else "default"), args.overrides)
+    if cfg is None:
+        return 2
+    from salamander_mjx import report
+
+    try:
+        for name, value in heldout:
+            report.check_terrain(cfg, {name: value})
+        return run(args, cfg, seeds, episodes, heldout)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+def run(args, cfg, seeds, episodes: int, heldout) -> int:
+    from salamander_mjx import analysis, plots, render, report, rundir, training
+    from salamander_mjx import config as C
+
+    t0 = time.perf_counter()
+    out = pathlib.Path(args.out)
+    res_dir = out / "results"
+    res_dir.mkdir(parents=True, exist_ok=True)
+    runs_dir = pathlib.Path(args.runs or ("runs/reproduce-quick" if args.quick else "runs/reproduce"))
+    check_runs(cfg, runs_dir, seeds)
+    t = time.perf_counter()
+    summary = training.train_seeds(cfg, runs_dir, seeds, progress=not args.quick)
+    if summary is None:
+        print("stopped: the training checkpoint is saved; re-run the same command to resume", file=sys.stderr)
+        return 1
+    train_wall = time.perf_counter() - t
+    runs = [runs_dir / f"seed-{s}" for s in seeds]
+    cfg_eval = C.from_dict({**C.to_dict(cfg), "seed": 0})  # the eval starts: key i of PRNGKey(0)
+    stages = Stages(
+        res_dir,
+        {
+            "config": C.to_dict(cfg_eval),
+            "episodes": episodes,
+            "runs": [str(r) for r in runs],
+            "checkpoints": [str(rundir.RunDir(r).latest_checkpoint()) for r in runs],
+        },
+    )
+    print(f"training: {len(runs)} runs ready in {train_wall:.0f} s ({runs_dir})")
+
+    course = stages.get("course", lambda: report.outcomes(cfg_eval, runs, episodes))
+    pol_row = next(r for r in course if r["name"] == "policy")
+    t1 = report.table1(pol_row)
+    print(_rows_text("trained course", course))
+    held = {}
+    for name, value in heldout:
+        key = f"heldout_{name}_{value:g}"
+        held[(name, value)] = stages.get(
+            key, lambda n=name, v=value: report.outcomes(cfg_eval, runs, episodes, HELDOUT_FIXED, {n: v})
+        )
+        print(_rows_text(f"held-out {name}={value:g}", held[(name, value)]))
+
+    duration = cfg.task.episode_length_s
+    gaits = {"paper_ground": "paper_ground", "policy": str(runs[0])}
+    traces = {
+        g: _trace_np(stages.get(f"trace_{g}", lambda c=c: _trace_json(analysis.trace(cfg_eval, c, duration))))
+        for g, c in gaits.items()
+    }
+    traces["paper_ground"]["controller"] = "PAPER_GROUND (fixed)"
+    traces["policy"]["controller"] = f"DDPG policy, seed {seeds[0]}"
+
+    figs = {
+        "training.png": plots.seeds_training({f"seed {s}": rundir.load_run(r) for s, r in zip(seeds, runs)}),
+        "outcomes.png": plots.outcome_success(course, f"trained course ({episodes} episodes per row)"),
+        "joints.png": plots.joint_traces_compare([traces["paper_ground"], traces["policy"]], cfg),
+    }
+    for name in dict.fromkeys(n for n, _ in heldout):
+        trained = [r for r in course if r["name"] in (*HELDOUT_FIXED, "policy")]
+        pts = [(getattr(cfg.terrain, name), trained, True)]
+        pts += [(v, rows, False) for (n, v), rows in held.items() if n == name]
+        figs[f"heldout_{name}.png"] = plots.heldout_success(name, pts)
+    plots.save(figs, res_dir)
+    _write_csv(res_dir / "table1.csv", t1)
+
+    rendered = None if args.no_render else render.available()
+    if args.no_render:
+        rendered = "skipped (--no-render)"
+    if rendered is None:
+        size = (96, 128) if args.quick else (240, 320)
+        for g, tr in traces.items():
+            idx = np.linspace(0, len(tr["time"]) - 1, 6).round().astype(int)
+            fr = render.frames(cfg, tr["qpos"], idx, *size)
+            render.save_strip(fr, res_dir / f"strip_{g}.png", [f"t = {tr['time'][i]:.0f} s" for i in idx])
+            render.save_gif(
+                render.frames(cfg, tr["qpos"], range(len(tr["time"])), *size), res_dir / f"{g}.gif"
+            )
+    else:
+        print(f"rendering: {rendered}; the other figures and tables are written")
+
+    results = {
+        "command": " ".join(["python -m experiments.reproduce", *args.argv]),
+        "machine": machine(),
+        "episodes": episodes,
+        "seeds": seeds,
+        "runs": [str(r) for r in runs],
+        "training_summary": summary,
+        "course": course,
+        "table1": t1,
+        "heldout": [{"name": n, "value": v, "rows": rows} for (n, v), rows in held.items()],
+        "rendered": rendered is None,
+        "render_note": rendered,
+        "stage_wall_s": {"training": train_wall, **stages.timings},
+        "wall_s": time.perf_counter() - t0,
+    }
+    rundir.save_json(res_dir / "results.json", results)
+    md = out / "results.md"
+    md.write_text(
+        markdown(results, cfg, res_dir.relative_to(out) if res_dir.is_relative_to(out) else res_dir)
+    )
+    print(f"wrote {md} and {res_dir}/ in {results['wall_s']:.0f} s")
+    return 0
+
+
+def _write_csv(path: pathlib.Path, rows: list[dict]) -> None:
+    import csv
+
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _rows_text(title: str, rows: list[dict]) -> str:
+    lines = [f"{title}:"]
+    for r in rows:
+        lines.append(
+            f"  {r['label']:<46} success {r['success']:.3f} +- {r['success_se']:.3f} ({r['episodes']} ep.), "
+            f"mud speed {r['speed_mud']:.3f} m/s"
+        )
+    return "\n".join(lines)
+
+
+def _f(x, fmt="{:.3f}") -> str:
+    return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else fmt.format(x)
+
+
+def _outcome_table(rows: list[dict]) -> list[str]:
+    head = (
+        "| gait | success (s.e.) | per seed | time to target [s] | progress [m] | speed ground / mud [m/s] "
+        "| upside down | exploded | left sideways | out of time |"
+    )
+    out = [head, "| " + " | ".join(["---"] * 10) + " |"]
+    for r in rows:
+        seeds = ", ".join(f"{x:.2f}" for x in r["per_seed_success"]) if r.get("per_seed_success") else "-"
+        out.append(
+            f"| {r['label']} | {r['success']:.3f} ({r['success_se']:.3f}), n={r['episodes']} | {seeds} | "
+            f"{_f(r['time_to_target_s'], '{:.1f}')} | {_f(r['progress_m'], '{:.2f}')} | "
+            f"{_f(r['speed_ground'])} / {_f(r['speed_mud'])} | {r['upside_down']:.3f} | "
+            f"{r['exploded']:.3f} | "
+            f"{r['left_side']:.3f} | {r['time_limit']:.3f} |"
+        )
+    return out
+
+
+def markdown(res: dict, cfg, fig_dir) -> str:
+    """docs/results.md from the results dict (every figure from this run)."""
+    fig = lambda name: f"{fig_dir}/{name}"  # noqa: E731
+    by = {r["name"]: r for r in res["course"]}
+    m = res["machine"]
+    L = [
+        "# Results: the paper's evidence, reproduced in MJX",
+        "",
+        f"Generated by `{res['command'].strip()}` in {res['wall_s'] / 60:.0f} min on {m['processor']}, "
+        f"{m['cpu_count']} cores ({m['platform']}; jax {m['jax']}, mujoco {m['mujoco']}; {m['date']}). "
+        f"Seeds {', '.join(map(str, res['seeds']))} of the training run "
+        "(`python -m experiments.train`), "
+        f"{res['episodes']} evaluation episodes per row (random CPG starts, key i of PRNGKey(0); the fixed "
+        "gaits and every seed's policy on the same starts on the trained course). Success = the girdle "
+        f"reached y = {cfg.task.target_distance:g} m within {cfg.task.episode_length_s:g} s; s.e. = "
+        "sqrt(p (1 - p) / n). Stage timings are in results/results.json.",
+        "",
+        "## Outcome on the trained course",
+        f"Firm ground, then mud from y = {cfg.terrain.mud_start:g} m (friction {cfg.terrain.mud_friction:g}, "
+        f"depth {cfg.terrain.mud_depth:g} m, foot resistance {cfg.terrain.mud_drag_foot:g} N s/m).",
+        "",
+        *_outcome_table(res["course"]),
+        "",
+        f"![success on the trained course]({fig('outcomes.png')})",
+        "",
+        _verdict(by),
+        "",
+        "## Table 1 side by side",
+        "Ours: the policy's mean output per terrain over the evaluation episodes (mean, and sd over "
+        "seeds); a change counts when it exceeds 1 % of the parameter's range.",
+        "",
+        "| parameter | paper ground | paper mud | ours ground | ours mud | same direction as the paper |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in res["table1"]:
+        L.append(
+            f"| {r['name']} | {r['paper_ground']:.3g} | {r['paper_mud']:.3g} | "
+            f"{r['ours_ground']:.3g} ({r['ours_ground_sd']:.2g}) | "
+            f"{r['ours_mud']:.3g} ({r['ours_mud_sd']:.2g}) "
+            f"| {r['agrees']} |"
+        )
+    changed = [r for r in res["table1"] if r["agrees"] != "paper: no change"]
+    agree = [r["name"] for r in changed if r["agrees"].startswith("yes")]
+    L += [
+        "",
+        f"Of the {len(changed)} parameters the paper changes from ground to mud, ours changes "
+        f"{len(agree)} in the same direction ({', '.join(agree) or 'none'}).",
+        "",
+        "## Training (Fig. 9-11 analogues)",
+        f"![training curves]({fig('training.png')})",
+        "",
+        "## The robot (Fig. 12-13 analogues)",
+    ]
+    if res["rendered"]:
+        L += [
+            "Rendered headless with MuJoCo's renderer (EGL) from the recorded states of one episode "
+            "(start key 0, the same for both; the policy is seed "
+            f"{res['seeds'][0]}'s): mud brown and translucent, the target a green post. The animations "
+            "show one frame per 1 s control step.",
+            "",
+            f"Fixed PAPER_GROUND: ![fixed gait]({fig('strip_paper_ground.png')})",
+            "",
+            f"DDPG policy: ![adapted gait]({fig('strip_policy.png')})",
+            "",
+            f"Animations: [fixed]({fig('paper_ground.gif')}), [policy]({fig('policy.gif')}).",
+        ]
+    else:
+        L.append(f"Not rendered: {res['render_note']}.")
+    L += [
+        "",
+        "## Joints (Fig. 14 analogue)",
+        f"![joint traces]({fig('joints.png')})",
+        "",
+        "## Held-out mud",
+        "Terrain values the policy never saw (training uses one terrain, the config's). The policy's "
+        "row pools the seeds (each on its own starts).",
+        "",
+    ]
+    for h in res["heldout"]:
+        L += [f"### {h['name']} = {h['value']:g} (trained: {getattr(cfg.terrain, h['name']):g})", ""]
+        L += _outcome_table(h["rows"]) + [""]
+    for name in dict.fromkeys(h["name"] for h in res["heldout"]):
+        L.append(f"![held-out {name}]({fig(f'heldout_{name}.png')})")
+    return "\n".join(L) + "\n"
+
+
+def _verdict(by: dict) -> str:
+    pol = by["policy"]
+
+    def cmp(name):
+        r = by.get(name)
+        if r is None:
+            return None
+        d = pol["success"] - r["success"]
+        se = float(np.hypot(pol["success_se"], r["success_se"]))
+        word = "beats" if d > 2 * se else ("loses to" if d < -2 * se else "is level with")
+        return (
+            f"{word} {r['label']} ({pol['success']:.2f} vs {r['success']:.2f}, "
+            f"difference {d:+.2f} +- {se:.2f})"
+        )
+
+    parts = [c for c in (cmp(n) for n in ("paper_ground", "paper_mud", "paper_switch", "best_switch")) if c]
+    return "The policy " + "; ".join(parts) + " (beats / loses: a difference beyond 2 s.e.)."
+
+
+if __name__ == "__main__":
+    sys.exit(main())

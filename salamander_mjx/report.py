@@ -1,0 +1,208 @@
+"""The paper's evidence from trained runs: outcome tables, Table 1 side by side, held-out mud.
+
+    rows = report.outcomes(cfg, runs, episodes=128)                          # the trained course
+    rows = report.outcomes(cfg, runs, 128, terrain={"mud_friction": 0.6})     # held-out mud
+    t1 = report.table1(rows)                                                 # ours vs the paper
+
+`runs` are training run directories of one configuration (one per seed). The fixed gaits are
+evaluated once on `episodes` starts; every run's actor on its own block of starts (the same starts
+for every seed on the trained course, `episodes` each; pooled to `episodes` in all elsewhere), so
+every row of a table rests on at least `episodes` episodes. Everything is deterministic: the starts
+are drawn from `cfg.seed` (`evaluation.evaluate`). `experiments/reproduce.py` writes the tables,
+figures and docs/results.md from these functions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from salamander_mjx import cpg, evaluation, policy, rollout, rundir, sweeps
+from salamander_mjx.config import Config
+
+FIXED = ("paper_ground", "paper_mud", "paper_switch", "best_switch")
+"""The fixed gaits of the outcome table (`policy.load` names)."""
+
+LABELS = {
+    "paper_ground": "PAPER_GROUND (Table 1 ground, fixed)",
+    "paper_mud": "PAPER_MUD (Table 1 mud, fixed)",
+    "paper_switch": "Table 1 switch (PAPER_GROUND -> PAPER_MUD)",
+    "best_switch": f"best fixed switch (drive {policy.BEST_SWITCH_MUD_DRIVE:g} in mud)",
+    "policy": "DDPG policy (ours)",
+}
+
+ROW_FIELDS = (
+    "success",
+    "success_se",
+    "episodes",
+    "time_to_target_s",
+    "progress_m",
+    "speed_ground",
+    "speed_mud",
+    "upside_down",
+    "exploded",
+    "left_side",
+    "time_limit",
+)
+"""Columns of an outcome row: success rate and its binomial s.e., episode count, mean time to the
+target over the successful episodes [s], mean progress [m], mean forward speed on ground / in mud
+[m/s], fractions upside down at some step, exploded (reset by the guard), left sideways, out of
+time."""
+
+
+def _pooled(name: str, evs: Sequence[dict]) -> dict:
+    """An outcome row from one or more `evaluation.evaluate` dicts (pooled episodes)."""
+    reached = np.concatenate([e["reached"] for e in evs])
+    n = len(reached)
+    p = float(reached.mean())
+
+    def cat(k):
+        return np.concatenate([np.asarray(e[k], np.float64) for e in evs])
+
+    def mean_finite(x):
+        x = x[np.isfinite(x)]
+        return float(x.mean()) if len(x) else float("nan")
+
+    def frac(outcome):
+        return float(sum(e["outcome"][outcome] * len(e["reached"]) for e in evs) / n)
+
+    return {
+        "name": name,
+        "label": LABELS.get(name, name),
+        "success": p,
+        "success_se": evaluation.binomial_se(p, n),
+        "episodes": n,
+        "time_to_target_s": mean_finite(cat("time_to_target")),
+        "progress_m": float(cat("progress").mean()),
+        "speed_ground": mean_finite(cat("speed_ground")),
+        "speed_mud": mean_finite(cat("speed_mud")),
+        "upside_down": float(cat("flipped").mean()),
+        "exploded": frac("bad_state"),
+        "left_side": frac("left_side"),
+        "time_limit": frac("time_limit"),
+        "per_seed_success": [float(e["success_rate"]) for e in evs] if len(evs) > 1 else None,
+        "mean_params_ground": [_mean_or_nan([e["mean_params_ground"] for e in evs])],
+        "mean_params_mud": [_mean_or_nan([e["mean_params_mud"] for e in evs])],
+        "per_seed_params_ground": [np.asarray(e["mean_params_ground"]).tolist() for e in evs],
+        "per_seed_params_mud": [np.asarray(e["mean_params_mud"]).tolist() for e in evs],
+    }
+
+
+def _mean_or_nan(rows) -> list:
+    a = np.array(rows, np.float64)
+    ok = np.isfinite(a)
+    return np.where(ok.any(0), np.where(ok, a, 0).sum(0) / np.maximum(ok.sum(0), 1), np.nan).tolist()
+
+
+def check_terrain(cfg: Config, terrain: dict | None) -> dict:
+    """Validate terrain overrides {name: scalar} (names of TerrainConfig, allowed ranges); returns
+    {name: float}. Raises ValueError naming the field, the value and what is allowed."""
+    out = {}
+    for k, v in (terrain or {}).items():
+        arr = sweeps.check_grid(cfg, {k: v})[k]
+        if arr.size != 1:
+            raise ValueError(f"report: terrain {k}={v!r}: expected one number")
+        out[k] = float(arr[0])
+    return out
+
+
+def actors(runs: Sequence) -> list[policy.Policy]:
+    """The latest actor of each run (one shared name, so every seed reuses one compiled rollout)."""
+    return [policy.actor(rundir.load_actor(r), "policy") for r in runs]
+
+
+def outcomes(
+    cfg: Config,
+    runs: Sequence,
+    episodes: int,
+    fixed: Sequence[str] = FIXED,
+    terrain: dict | None = None,
+    pool_seeds: bool | None = None,
+) -> list[dict]:
+    """Outcome rows (ROW_FIELDS and per-seed figures) of the fixed gaits and the runs' policy.
+
+    Args:
+      cfg: configuration of the episodes (its seed draws the starts, its terrain is the course).
+      runs: training run directories (one per seed); empty: fixed gaits only.
+      episodes: episodes per fixed gait, and per row for the policy.
+      fixed: names of fixed gaits (`policy.load`).
+      terrain: terrain overrides {name: scalar} (held-out mud), validated.
+      pool_seeds: True: the seeds share `episodes` (ceil(episodes / seeds) each, different starts
+        per seed); False: `episodes` each, the same starts. Default: False without terrain
+        overrides, True with them.
+    Returns: one dict per row, fixed gaits first, then "policy" (pooled over seeds).
+    """
+    if episodes < 1:
+        raise ValueError(f"report: episodes={episodes!r}: expected a positive count")
+    tv = check_terrain(cfg, terrain)
+    rows = []
+    if fixed:
+        evs = evaluation.evaluate(cfg, [policy.load(f) for f in fixed], episodes, terrain_values=tv)
+        rows += [_pooled(f, [e]) for f, e in zip(fixed, evs)]
+    if runs:
+        pool = bool(tv) if pool_seeds is None else pool_seeds
+        if pool and len(runs) > 1:
+            evs = _distinct_starts(cfg, runs, math.ceil(episodes / len(runs)), tv)
+        else:
+            evs = evaluation.evaluate(cfg, actors(runs), episodes, terrain_values=tv)
+            evs = [evs] if isinstance(evs, dict) else evs
+        rows.append(_pooled("policy", evs))
+    return rows
+
+
+def _distinct_starts(cfg: Config, runs, per: int, tv: dict) -> list[dict]:
+    """Each run's actor on its own `per` starts (drawn from seed cfg.seed + 1 + s); one env, so
+    every seed reuses one compiled rollout."""
+    import dataclasses
+
+    env = rollout.env_for(cfg)
+    out = []
+    for s, pol in enumerate(actors(runs)):
+        c = dataclasses.replace(cfg, seed=cfg.seed + 1 + s)
+        out.append(evaluation.evaluate(c, pol, per, env=env, terrain_values=tv))
+    return out
+
+
+def table1(policy_row: dict) -> list[dict]:
+    """Table 1 side by side: for each of the 26 CPG parameters, the paper's ground and mud values,
+    ours (the policy's mean output per terrain over the eval episodes: mean and spread over seeds)
+    and whether the ground-to-mud change agrees in direction with the paper's.
+
+    `policy_row` is the "policy" row of `outcomes` on the trained course."""
+    g = np.array(policy_row["per_seed_params_ground"], np.float64)
+    m = np.array(policy_row["per_seed_params_mud"], np.float64)
+    out = []
+    for i, name in enumerate(cpg.PARAM_NAMES):
+        pg, pm = float(cpg.PAPER_GROUND[i]), float(cpg.PAPER_MUD[i])
+        og, om = float(np.nanmean(g[:, i])), float(np.nanmean(m[:, i]))
+        d_paper = pm - pg
+        d_ours = m[:, i] - g[:, i]
+        span = float(cpg.PARAM_HIGH[i] - cpg.PARAM_LOW[i])
+        tol = 0.01 * span  # a change under 1 % of the parameter's range counts as none
+        if abs(d_paper) <= tol:
+            agree = "paper: no change"
+        elif (
+            np.all(np.isfinite(d_ours))
+            and np.all(np.sign(d_ours) == np.sign(d_paper))
+            and np.all(np.abs(d_ours) > tol)
+        ):
+            agree = "yes (every seed)"
+        elif np.isfinite(om - og) and np.sign(om - og) == np.sign(d_paper) and abs(om - og) > tol:
+            agree = "yes (mean)"
+        else:
+            agree = "no"
+        out.append(
+            {
+                "name": name,
+                "paper_ground": pg,
+                "paper_mud": pm,
+                "ours_ground": og,
+                "ours_ground_sd": float(np.nanstd(g[:, i])),
+                "ours_mud": om,
+                "ours_mud_sd": float(np.nanstd(m[:, i])),
+                "agrees": agree,
+            }
+        )
+    return out
