@@ -659,3 +659,25 @@ def heldout_success(axis: str, points: list):
             ax.axvline(v, color="k", ls=":", lw=1, label="trained value")
     ax.set_ylim(-0.02, 1.02)
     return _labelled(fig, ax, f"terrain.{axis}", "reached the target", f"held-out: success against {axis}")
+
+
+def gradient_adapt(result: dict):
+    """experiments.gradient_adapt: progress and drive per iteration for each seed, and the course
+    success of each seed's adapted switch beside the fixed gaits (1 s.e.)."""
+    plt = _plt()
+    fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(14, 3.8))
+    for j, (s, run) in enumerate(result["runs"].items()):
+        h = run["history"]
+        a1.plot([x["progress_m"] for x in h], color=f"C{j}", label=f"seed {s}")
+        a2.plot([x["drive"] for x in h], color=f"C{j}", label=f"seed {s}")
+    a1.set(xlabel="iteration", ylabel="mean progress over the horizon [m]", title="objective")
+    a2.set(xlabel="iteration", ylabel="drive of the mud gait", title="drive in mud")
+    rows = [run["row"] for run in result["runs"].values()] + list(result["fixed"])
+    labels = [f"adapted, seed {s}" for s in result["runs"]] + [r["label"] for r in result["fixed"]]
+    a3.bar(range(len(rows)), [r["success"] for r in rows], yerr=[r["success_se"] for r in rows], capsize=3)
+    a3.set_xticks(range(len(rows)), labels, rotation=25, ha="right", fontsize=7)
+    a3.set(ylim=(0, 1), ylabel="reached the target", title="course success")
+    for ax in (a1, a2):
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig

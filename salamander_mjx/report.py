@@ -52,7 +52,7 @@ target over the successful episodes [s], mean progress [m], mean forward speed o
 time."""
 
 
-def _pooled(name: str, evs: Sequence[dict]) -> dict:
+def row(name: str, evs: Sequence[dict]) -> dict:
     """An outcome row from one or more `evaluation.evaluate` dicts (pooled episodes)."""
     reached = np.concatenate([e["reached"] for e in evs])
     n = len(reached)
@@ -140,7 +140,7 @@ def outcomes(
     rows = []
     if fixed:
         evs = evaluation.evaluate(cfg, [policy.load(f) for f in fixed], episodes, terrain_values=tv)
-        rows += [_pooled(f, [e]) for f, e in zip(fixed, evs)]
+        rows += [row(f, [e]) for f, e in zip(fixed, evs)]
     if runs:
         pool = bool(tv) if pool_seeds is None else pool_seeds
         if pool and len(runs) > 1:
@@ -148,7 +148,7 @@ def outcomes(
         else:
             evs = evaluation.evaluate(cfg, actors(runs), episodes, terrain_values=tv)
             evs = [evs] if isinstance(evs, dict) else evs
-        rows.append(_pooled("policy", evs))
+        rows.append(row("policy", evs))
     return rows
 
 
