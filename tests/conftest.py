@@ -2,6 +2,8 @@
 
 import os
 import pathlib
+import subprocess
+import sys
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering (tests/test_reproduce.py); before mujoco
@@ -44,3 +46,21 @@ def batched_step(small_env):
 @pytest.fixture(scope="session")
 def batched_reset(small_env):
     return jax.jit(jax.vmap(small_env.reset))
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory):
+    """`python -m experiments.train --config smoke` (seed 0, one CPU device) in a fresh process, once
+    per session: the finished run directory, shared read-only by the command tests (test_train_cli,
+    test_reproduce); a test that changes a run copies it first."""
+    run = tmp_path_factory.mktemp("smoke_run") / "run"
+    p = subprocess.run(
+        [sys.executable, "-m", "experiments.train", "--config", "smoke", "--out", str(run)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=pathlib.Path(__file__).resolve().parent.parent,
+        env=dict(os.environ, SALAMANDER_CPU_DEVICES="1"),
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    return run

@@ -30,27 +30,33 @@ def _reproduce(*args, timeout=900):
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory):
+def quick(tmp_path_factory, smoke_run):
+    """--quick with two seeds: seed 0 is the session's smoke run (reused, as a finished seed is),
+    seed 1 is trained here."""
+    import shutil
+
     root = tmp_path_factory.mktemp("reproduce")
     out, runs = root / "docs", root / "runs"
-    p = _reproduce("--quick", "--out", str(out), "--runs", str(runs))
+    shutil.copytree(smoke_run, runs / "seed-0")
+    p = _reproduce("--quick", "--seeds", "0,1", "--out", str(out), "--runs", str(runs))
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
+    assert "seed 0: finished run" in p.stdout and "seed 1: training" in p.stdout
     return out, runs, p
 
 
 def test_quick_writes_every_item(quick):
     out, runs, p = quick
     res = json.loads((out / "results" / "results.json").read_text())
-    assert res["seeds"] == [0, 1, 2] and all((runs / f"seed-{s}" / "eval.json").is_file() for s in (0, 1, 2))
+    assert res["seeds"] == [0, 1] and all((runs / f"seed-{s}" / "eval.json").is_file() for s in (0, 1))
     names = [r["name"] for r in res["course"]]
     assert names == ["paper_ground", "paper_mud", "paper_switch", "best_switch", "policy"]
     pol = res["course"][-1]
-    assert pol["episodes"] == 3 * 4 and len(pol["per_seed_success"]) == 3  # each seed on the 4 starts
+    assert pol["episodes"] == 2 * 4 and len(pol["per_seed_success"]) == 2  # each seed on the 4 starts
     assert all(r["episodes"] == 4 for r in res["course"][:-1])
     assert len(res["table1"]) == 26 and {r["name"] for r in res["table1"]} == set(sm.cpg.PARAM_NAMES)
     (h,) = res["heldout"]
     assert (h["name"], h["value"]) == ("mud_friction", 0.6)
-    assert h["rows"][-1]["episodes"] >= 4  # the seeds pool to at least --episodes
+    assert h["rows"][-1]["episodes"] == 4  # the seeds pool to --episodes (2 each, own starts)
     md = (out / "results.md").read_text()
     items = ("Table 1 side by side", "Fig. 9-11", "Fig. 12-13", "Fig. 14", "Held-out", "mud_friction = 0.6")
     for item in items:
@@ -70,7 +76,7 @@ def test_quick_rerun_reuses_every_stage(quick):
     stages = sorted((out / "results" / "stages").glob("*.json"))
     before = {s.name: s.read_text() for s in stages}
     assert {"course.json", "heldout_mud_friction_0.6.json", "trace_policy.json"} <= set(before)
-    p = _reproduce("--quick", "--out", str(out), "--runs", str(runs), "--no-render")
+    p = _reproduce("--quick", "--seeds", "0,1", "--out", str(out), "--runs", str(runs), "--no-render")
     assert p.returncode == 0, p.stderr[-3000:]
     assert "reused" in p.stdout
     assert {s.name: s.read_text() for s in sorted((out / "results" / "stages").glob("*.json"))} == before
@@ -78,7 +84,7 @@ def test_quick_rerun_reuses_every_stage(quick):
 
 def test_refuses_runs_of_another_config(quick, tmp_path):
     _, runs, _ = quick
-    p = _reproduce("--quick", "--out", str(tmp_path), "--runs", str(runs), "ddpg.tau=0.5")
+    p = _reproduce("--quick", "--seeds", "0,1", "--out", str(tmp_path), "--runs", str(runs), "ddpg.tau=0.5")
     assert p.returncode == 2
     assert "ddpg.tau" in p.stderr and "config differs" in p.stderr
 

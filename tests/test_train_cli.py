@@ -31,11 +31,9 @@ def _arrays(npz):
 
 
 @pytest.fixture(scope="module")
-def golden(tmp_path_factory):
-    run = tmp_path_factory.mktemp("golden") / "run"
-    p = _train("--config", "smoke", "--out", str(run))
-    assert p.returncode == 0, p.stderr[-3000:]
-    return run
+def golden(smoke_run):
+    """The session's smoke training run (tests/conftest.py; read-only: tests copy it to change it)."""
+    return smoke_run
 
 
 def test_smoke_run_writes_everything(golden):
