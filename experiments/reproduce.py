@@ -337,6 +337,9 @@ def markdown(res: dict, cfg, fig_dir) -> str:
         f"reached y = {cfg.task.target_distance:g} m within {cfg.task.episode_length_s:g} s; s.e. = "
         "sqrt(p (1 - p) / n). Stage timings are in results/results.json.",
         "",
+        "## Summary",
+        *_summary(res, cfg),
+        "",
         "## Outcome on the trained course",
         f"Firm ground, then mud from y = {cfg.terrain.mud_start:g} m (friction {cfg.terrain.mud_friction:g}, "
         f"depth {cfg.terrain.mud_depth:g} m, foot resistance {cfg.terrain.mud_drag_foot:g} N s/m).",
@@ -357,8 +360,8 @@ def markdown(res: dict, cfg, fig_dir) -> str:
     for r in res["table1"]:
         L.append(
             f"| {r['name']} | {r['paper_ground']:.3g} | {r['paper_mud']:.3g} | "
-            f"{r['ours_ground']:.3g} ({r['ours_ground_sd']:.2g}) | "
-            f"{r['ours_mud']:.3g} ({r['ours_mud_sd']:.2g}) "
+            f"{_f(r['ours_ground'], '{:.3g}')} ({_f(r['ours_ground_sd'], '{:.2g}')}) | "
+            f"{_f(r['ours_mud'], '{:.3g}')} ({_f(r['ours_mud_sd'], '{:.2g}')}) "
             f"| {r['agrees']} |"
         )
     changed = [r for r in res["table1"] if r["agrees"] != "paper: no change"]
@@ -406,6 +409,69 @@ def markdown(res: dict, cfg, fig_dir) -> str:
     return "\n".join(L) + "\n"
 
 
+def _beats(pol: dict, ref: dict) -> tuple[str, float, float]:
+    """'beats' / 'loses to' / 'is level with' (a difference beyond 2 s.e.), the difference, its s.e."""
+    d = pol["success"] - ref["success"]
+    se = float(np.hypot(pol["success_se"], ref["success_se"]))
+    return ("beats" if d > 2 * se else ("loses to" if d < -2 * se else "is level with")), d, se
+
+
+def _summary(res: dict, cfg) -> list[str]:
+    """Where ours agrees with the paper and where it does not, from the figures of this run."""
+    by = {r["name"]: r for r in res["course"]}
+    pol, g = by["policy"], by["paper_ground"]
+    i = [r["name"] for r in res["table1"]].index("drive")
+    drive = res["table1"][i]
+    changed = [r for r in res["table1"] if r["agrees"] != "paper: no change"]
+    agree = [r for r in changed if r["agrees"].startswith("yes")]
+    both = {
+        f"{h['name']} = {h['value']:g}": all(
+            _beats(h["rows"][-1], r)[0] == "beats"
+            for r in h["rows"]
+            if r["name"] in ("paper_ground", "paper_mud")
+        )
+        for h in res["heldout"]
+    }
+    lines = [
+        f"- **Does the fixed ground gait stall in mud?** (paper: yes) PAPER_GROUND reaches the target in "
+        f"{g['success']:.2f} of {g['episodes']} episodes; its forward speed drops from "
+        f"{_f(g['speed_ground'])} m/s on ground to {_f(g['speed_mud'])} m/s in mud.",
+        f"- **Does the policy lower its drive in mud?** (paper: 3.01 -> 2.49) Ours: "
+        f"{_f(drive['ours_ground'], '{:.2f}')} on ground -> {_f(drive['ours_mud'], '{:.2f}')} in mud (mean "
+        f"over seeds; sd {_f(drive['ours_ground_sd'], '{:.2f}')} / {_f(drive['ours_mud_sd'], '{:.2f}')}): "
+        f"{_drive_words(drive)}.",
+        f"- **Table 1's other changes**: of the {len(changed)} parameters the paper changes, ours changes "
+        f"{len(agree)} the same way (table below).",
+    ]
+    for name in ("paper_ground", "paper_mud", "paper_switch", "best_switch"):
+        if name in by:
+            word, d, se = _beats(pol, by[name])
+            ref = by[name]
+            lines.append(
+                f"- The policy ({pol['success']:.2f}) **{word}** {ref['label']} ({ref['success']:.2f}): "
+                f"difference {d:+.2f} +- {se:.2f}."
+            )
+    if both:
+        won = [k for k, v in both.items() if v]
+        lines.append(
+            f"- **Held-out mud**: the policy beats both fixed Table 1 gaits (beyond 2 s.e.) in {len(won)} of "
+            f"{len(both)} held-out conditions ({', '.join(won) or 'none'})."
+        )
+    return lines
+
+
+def _drive_words(drive: dict) -> str:
+    paper = drive["paper_mud"] - drive["paper_ground"]
+    if drive["ours_mud"] is None or drive["ours_ground"] is None:
+        return "not measured (a terrain the policy never saw)"
+    ours = drive["ours_mud"] - drive["ours_ground"]
+    if not np.isfinite(ours) or abs(ours) < 0.01:
+        return "no change"
+    if np.sign(ours) != np.sign(paper):
+        return "the opposite direction"
+    return f"the same direction, {abs(ours) / abs(paper):.0%} of the paper's step"
+
+
 def _verdict(by: dict) -> str:
     pol = by["policy"]
 
@@ -413,9 +479,7 @@ def _verdict(by: dict) -> str:
         r = by.get(name)
         if r is None:
             return None
-        d = pol["success"] - r["success"]
-        se = float(np.hypot(pol["success_se"], r["success_se"]))
-        word = "beats" if d > 2 * se else ("loses to" if d < -2 * se else "is level with")
+        word, d, se = _beats(pol, r)
         return (
             f"{word} {r['label']} ({pol['success']:.2f} vs {r['success']:.2f}, "
             f"difference {d:+.2f} +- {se:.2f})"
