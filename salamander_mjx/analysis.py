@@ -82,7 +82,9 @@ def trace(cfg: Config, controller, duration_s: float, **terrain_values) -> dict:
       cfg: configuration; controller: anything `policy.load` accepts; duration_s: [s];
       **terrain_values: terrain parameters (scalars) that differ from the config.
     Returns dict of numpy arrays: time [T], joints [T, 10] joint angles [rad] (6 body, then 4
-    limbs unwrapped), link_xy [T, 7, 2] link positions [m], girdle_xy [T, 2], params [T, 26]
+    limbs cumulative: MuJoCo's hinge angles are not wrapped, and a limb turns more than pi per 1 s
+    control step, so unwrapping the samples would alias them), link_xy [T, 7, 2] link positions [m],
+    girdle_xy [T, 2], params [T, 26]
     (physical, the CPG parameters in force; row 0 repeats row 1), terrain [T] (0 ground, 1 mud),
     reward [T] (row 0 is 0), qpos [T, nq] (the whole state's positions, for `render.frames`).
     """
@@ -103,7 +105,6 @@ def trace(cfg: Config, controller, duration_s: float, **terrain_values) -> dict:
         np.concatenate([f[None, 0], o[:, 0]]) for f, o in zip(res.initial, res.records[:_N_SNAPSHOT])
     )
     params, reward = res.records[_N_SNAPSHOT][:, 0], res.records[_N_SNAPSHOT + 1][:, 0]
-    q[:, 6:] = np.unwrap(q[:, 6:], axis=0)
     return {
         "time": np.arange(len(q)) * env.dt,
         "joints": q,

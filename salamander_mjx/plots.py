@@ -613,7 +613,7 @@ def outcome_success(rows: list, title: str):
     """Success of each outcome row (`report.outcomes`) with its binomial s.e.; per-seed rates of a
     pooled row as dots."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(8, 4.8))
     x = np.arange(len(rows))
     colors = ["gray", "tan", "saddlebrown", "peru", "tab:blue", "tab:green"]
     ax.bar(
@@ -629,8 +629,8 @@ def outcome_success(rows: list, title: str):
     ax.set_xticks(x, [r["label"] for r in rows], rotation=20, ha="right", fontsize=8)
     ax.set_ylim(0, 1)
     n = min(r["episodes"] for r in rows)
-    ax.set_ylabel(f"reached the target (>= {n} episodes; bars 1 s.e.)")
-    ax.set_title(title)
+    ax.set_ylabel("reached the target (1 s.e.)")
+    ax.set_title(f"{title}; >= {n} episodes a row, dots: seeds", fontsize=10)
     fig.tight_layout()
     return fig
 

@@ -121,3 +121,20 @@ def test_policy_descriptions_are_validated_before_compiling(tmp_path):
     np.testing.assert_allclose(
         np.asarray(cpg.from_action(policy.act(best, obs))), expect, rtol=1e-5, atol=1e-5
     )
+
+
+def test_trace_limb_angles_are_cumulative_at_one_second_control_steps():
+    """A limb turns ~3.8 rad per 1 s control step on ground (more than pi): the trace's limb angles
+    must be MuJoCo's own continuous hinge angles, not samples unwrapped (which alias to ~-2.5 rad
+    per step, the wrong way round)."""
+    from salamander_mjx import analysis
+
+    cfg = sm.load_config("default", ["task.reset_phase_noise=0", "task.reset_limb_jitter=0"])
+    tr = analysis.trace(cfg, "paper_ground", 4.0)
+    assert cfg.sim.ctrl_dt == 1.0 and tr["joints"].shape == (5, 10)
+    t, sp = cpg.simulate(cpg.PAPER_GROUND, 4.0, cfg.sim.sim_dt)
+    want = sp[-1, 6:] - sp[0, 6:]  # the limb setpoints' advance over 4 s [rad]
+    got = tr["joints"][-1, 6:] - tr["joints"][0, 6:]
+    assert np.all(np.abs(want) > 4 * np.pi)  # > pi per control step: unwrapping would alias
+    np.testing.assert_allclose(got, want, atol=2.5)  # the limbs track their oscillators on ground
+    assert tr["qpos"].shape[0] == 5 and tr["qpos"].shape[1] > 10  # every position, for render.frames
