@@ -293,7 +293,7 @@ def _rows_text(title: str, rows: list[dict]) -> str:
     for r in rows:
         lines.append(
             f"  {r['label']:<46} success {r['success']:.3f} +- {r['success_se']:.3f} ({r['episodes']} ep.), "
-            f"mud speed {r['speed_mud']:.3f} m/s"
+            f"mud speed {_f(r['speed_mud'])} m/s"
         )
     return "\n".join(lines)
 

@@ -165,18 +165,28 @@ def _distinct_starts(cfg: Config, runs, per: int, tv: dict) -> list[dict]:
     return out
 
 
+def _mean_sd(x: np.ndarray) -> tuple[float, float]:
+    """Mean and sd over the finite entries (nan, nan if none)."""
+    x = x[np.isfinite(x)]
+    return (float(x.mean()), float(x.std())) if len(x) else (float("nan"), float("nan"))
+
+
 def table1(policy_row: dict) -> list[dict]:
     """Table 1 side by side: for each of the 26 CPG parameters, the paper's ground and mud values,
     ours (the policy's mean output per terrain over the eval episodes: mean and spread over seeds)
     and whether the ground-to-mud change agrees in direction with the paper's.
 
     `policy_row` is the "policy" row of `outcomes` on the trained course."""
-    g = np.array(policy_row["per_seed_params_ground"], np.float64)
-    m = np.array(policy_row["per_seed_params_mud"], np.float64)
+
+    def seeds(key):  # [seeds, 26]; None (JSON) or NaN where a seed never saw that terrain
+        rows = [[np.nan if v is None else v for v in r] for r in policy_row[key]]
+        return np.array(rows, np.float64)
+
+    g, m = seeds("per_seed_params_ground"), seeds("per_seed_params_mud")
     out = []
     for i, name in enumerate(cpg.PARAM_NAMES):
         pg, pm = float(cpg.PAPER_GROUND[i]), float(cpg.PAPER_MUD[i])
-        og, om = float(np.nanmean(g[:, i])), float(np.nanmean(m[:, i]))
+        (og, sg), (om, sm_) = _mean_sd(g[:, i]), _mean_sd(m[:, i])
         d_paper = pm - pg
         d_ours = m[:, i] - g[:, i]
         span = float(cpg.PARAM_HIGH[i] - cpg.PARAM_LOW[i])
@@ -199,9 +209,9 @@ def table1(policy_row: dict) -> list[dict]:
                 "paper_ground": pg,
                 "paper_mud": pm,
                 "ours_ground": og,
-                "ours_ground_sd": float(np.nanstd(g[:, i])),
+                "ours_ground_sd": sg,
                 "ours_mud": om,
-                "ours_mud_sd": float(np.nanstd(m[:, i])),
+                "ours_mud_sd": sm_,
                 "agrees": agree,
             }
         )
