@@ -240,9 +240,7 @@ def run(args, cfg, seeds, episodes: int, heldout) -> int:
     plots.save(figs, res_dir)
     _write_csv(res_dir / "table1.csv", t1)
 
-    rendered = None if args.no_render else render.available()
-    if args.no_render:
-        rendered = "skipped (--no-render)"
+    rendered = "skipped (--no-render)" if args.no_render else render.available()
     if rendered is None:
         size = (96, 128) if args.quick else (240, 320)
         for g, tr in traces.items():

@@ -83,17 +83,9 @@ def row(name: str, evs: Sequence[dict]) -> dict:
         "left_side": frac("left_side"),
         "time_limit": frac("time_limit"),
         "per_seed_success": [float(e["success_rate"]) for e in evs] if len(evs) > 1 else None,
-        "mean_params_ground": [_mean_or_nan([e["mean_params_ground"] for e in evs])],
-        "mean_params_mud": [_mean_or_nan([e["mean_params_mud"] for e in evs])],
         "per_seed_params_ground": [np.asarray(e["mean_params_ground"]).tolist() for e in evs],
         "per_seed_params_mud": [np.asarray(e["mean_params_mud"]).tolist() for e in evs],
     }
-
-
-def _mean_or_nan(rows) -> list:
-    a = np.array(rows, np.float64)
-    ok = np.isfinite(a)
-    return np.where(ok.any(0), np.where(ok, a, 0).sum(0) / np.maximum(ok.sum(0), 1), np.nan).tolist()
 
 
 def check_terrain(cfg: Config, terrain: dict | None) -> dict:
