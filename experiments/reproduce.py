@@ -26,8 +26,6 @@ else is written.
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import os
 import pathlib
 import platform
@@ -61,32 +59,6 @@ def parse_heldout(spec: str) -> list[tuple[str, float]]:
             raise ValueError(f"--heldout: {part!r}: no values")
         out += [(name.strip(), v) for v in values]
     return out
-
-
-class Stages:
-    """Evaluation results saved as they finish (DIR/stages/<name>.json), keyed by their inputs."""
-
-    def __init__(self, root: pathlib.Path, inputs: dict):
-        self.root = root / "stages"
-        self.root.mkdir(parents=True, exist_ok=True)
-        self.key = hashlib.sha256(json.dumps(inputs, sort_keys=True, default=str).encode()).hexdigest()[:16]
-        self.timings: dict[str, float] = {}
-
-    def get(self, name: str, fn):
-        from salamander_mjx import rundir
-
-        path = self.root / f"{name}.json"
-        if path.is_file():
-            saved = rundir.load_json(path)
-            if saved.get("key") == self.key:
-                self.timings[name] = saved["wall_s"]
-                return saved["value"]
-        t = time.perf_counter()
-        value = fn()
-        wall = time.perf_counter() - t
-        rundir.save_json(path, {"key": self.key, "wall_s": wall, "value": value})
-        self.timings[name] = wall
-        return rundir.load_json(path)["value"]  # the JSON form, as a re-run would see it
 
 
 def check_runs(cfg, runs_dir: pathlib.Path, seeds) -> None:
@@ -195,7 +167,7 @@ def run(args, cfg, seeds, episodes: int, heldout) -> int:
     train_wall = time.perf_counter() - t
     runs = [runs_dir / f"seed-{s}" for s in seeds]
     cfg_eval = C.from_dict({**C.to_dict(cfg), "seed": 0})  # the eval starts: key i of PRNGKey(0)
-    stages = Stages(
+    stages = rundir.Stages(
         res_dir,
         {
             "config": C.to_dict(cfg_eval),

@@ -95,7 +95,8 @@ def initial_z() -> np.ndarray:
 
 def adapt(cfg: Config, acfg: AdaptConfig, seed: int = 0, log=print) -> dict:
     """Run the adaptation; returns history (per iteration: progress [m] at the iterate, gradient
-    norm, drive, skipped), mud_params (physical [26], the last iterate), best_params (the iterate
+    norm, drive, skipped, params_after: the physical gait [26] after the step, wall_s since the
+    start, compilation included), mud_params (physical [26], the last iterate), best_params (the iterate
     with the highest progress), wall_s."""
     f = objective(cfg, acfg)
     step = jax.jit(jax.value_and_grad(f))
@@ -115,13 +116,21 @@ def adapt(cfg: Config, acfg: AdaptConfig, seed: int = 0, log=print) -> dict:
         if finite:
             g = g * jnp.minimum(1.0, acfg.clip / jnp.maximum(gnorm, 1e-12))
             z, opt = optim.adam_update(-g, opt, z, acfg.lr)  # ascend the progress
-        drive = float(cpg.from_action(jnp.tanh(z))[drive_i])
+        after = np.asarray(cpg.from_action(jnp.tanh(z)), np.float64)
         hist.append(
-            {"iteration": it, "progress_m": value, "grad_norm": gnorm, "drive": drive, "skipped": not finite}
+            {
+                "iteration": it,
+                "progress_m": value,
+                "grad_norm": gnorm,
+                "drive": float(after[drive_i]),
+                "skipped": not finite,
+                "params_after": after,
+                "wall_s": time.perf_counter() - t0,
+            }
         )
         log(
             f"iteration {it:3d}: progress {value:.4f} m over {acfg.horizon_s:g} s, |grad| {gnorm:.3g}, "
-            f"drive {drive:.3f}"
+            f"drive {hist[-1]['drive']:.3f}"
         )
     return {
         "history": hist,

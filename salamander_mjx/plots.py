@@ -681,3 +681,35 @@ def gradient_adapt(result: dict):
         ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def compare_curves(curves: dict, labels: dict, fixed_rows: list, target: float):
+    """experiments.compare: success on the learning curve's starts against env steps and against
+    wall-clock, one faint line per seed and the mean over seeds (points are the seeds' curve
+    points), fixed gaits as horizontal lines, the target rate dotted."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.2))
+    for ax, key, xlabel, scale in (
+        (axes[0], "env_steps", "env steps", 1.0),
+        (axes[1], "wall_s", "wall-clock [min]", 1 / 60),
+    ):
+        for j, (name, seeds) in enumerate(curves.items()):
+            color = f"C{j}"
+            for c in seeds:
+                ax.plot([p[key] * scale for p in c], [p["success"] for p in c], color=color, alpha=0.3, lw=1)
+            n = min((len(c) for c in seeds), default=0)
+            if n:
+                x = np.mean([[p[key] * scale for p in c[:n]] for c in seeds], axis=0)
+                y = np.mean([[p["success"] for p in c[:n]] for c in seeds], axis=0)
+                ax.plot(
+                    x, y, "o-", color=color, lw=2, label=f"{labels.get(name, name)} (mean of {len(seeds)})"
+                )
+        for k, r in enumerate(fixed_rows):
+            ax.axhline(r["success"], color=f"C{len(curves) + k}", ls="--", lw=1, label=r["label"])
+        ax.axhline(target, color="k", ls=":", lw=1)
+        ax.set(
+            xlabel=xlabel, ylabel="reached the target", ylim=(-0.02, 1.02), title=f"success against {xlabel}"
+        )
+    axes[0].legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    return fig

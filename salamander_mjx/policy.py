@@ -7,6 +7,7 @@
     policy.fixed(params)                 any physical CPG parameter vector [26]
     policy.by_terrain(ground, mud)       two of them, switched on the observed terrain
     policy.actor(weights)                actor MLP weights (list of {"w", "b"}, `ddpg.networks`)
+    policy.function(apply, params)       any other network: action = apply(params, obs) (Brax agents)
     policy.act(p, obs)                   action [.., 26] in [-1, 1], inside jitted code
 
 A `Policy` is a pytree: its `kind` and `name` are static, its parameters are ordinary arrays, so
@@ -42,12 +43,16 @@ can be measured against."""
 class Policy:
     """params: "fixed": action [26] (or [N, 26], one gait per env of a batch of N);
     "by_terrain": actions [2, 26] (ground row, mud row; or [2, N, 26] per env); "actor": the
-    actor MLP's layers.
-    name: a label for tables and plots."""
+    actor MLP's layers; "function": whatever `apply` takes.
+    name: a label for tables and plots.
+    apply: "function" only: (params, obs [N, 7]) -> action [N, 26] in [-1, 1], jittable; static
+      (part of the compiled code's identity: reuse one function object for policies of one network,
+      e.g. `brax_agents.policy`, so they share a compiled rollout)."""
 
     params: Any
     kind: str = struct.field(pytree_node=False)
     name: str = struct.field(pytree_node=False, default="")
+    apply: Any = struct.field(pytree_node=False, default=None)
 
 
 def _check_gait(params) -> np.ndarray:
@@ -77,6 +82,14 @@ def actor(weights, name: str = "policy") -> Policy:
     if not (isinstance(weights, (list, tuple)) and weights and all(isinstance(x, dict) for x in weights)):
         raise ValueError("policy: actor weights must be a non-empty list of {'w', 'b'} layers")
     return Policy([{"w": jnp.asarray(x["w"]), "b": jnp.asarray(x["b"])} for x in weights], "actor", name)
+
+
+def function(apply, params, name: str = "function") -> Policy:
+    """A policy computed by `apply(params, obs)` (a network this package does not define, e.g. one
+    of Brax's agents: `brax_agents.policy`); `apply` must return actions in [-1, 1]."""
+    if not callable(apply):
+        raise ValueError(f"policy: apply must be callable, got {type(apply).__name__}")
+    return Policy(params, "function", name, apply)
 
 
 def with_drive(params, drive: float) -> np.ndarray:
@@ -132,4 +145,6 @@ def _act_one(p: Policy, obs: jax.Array) -> jax.Array:
         return jnp.where(env_lib.in_mud(obs)[..., None], p.params[1], p.params[0])
     if p.kind == "actor":
         return networks.actor_apply(p.params, obs, env_lib.ACTION_SPEC.tanh_heads)
-    raise ValueError(f"policy: kind={p.kind!r}: allowed: fixed, by_terrain, actor")
+    if p.kind == "function":
+        return p.apply(p.params, obs)
+    raise ValueError(f"policy: kind={p.kind!r}: allowed: fixed, by_terrain, actor, function")

@@ -17,8 +17,10 @@ crash or SIGTERM never leaves a half-written file in place of a good one.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pathlib
+import time
 
 import numpy as np
 import yaml
@@ -183,3 +185,33 @@ def load_actor(path) -> list:
     return [
         {"w": leaves[f"{ACTOR_PREFIX}/{i}/w"], "b": leaves[f"{ACTOR_PREFIX}/{i}/b"]} for i in range(n_layers)
     ]
+
+
+class Stages:
+    """Results saved as they finish (DIR/stages/<name>.json), keyed by a hash of their inputs: a
+    re-run with the same inputs reuses every finished stage, so an interrupted long command loses at
+    most the stage in progress (experiments.reproduce, experiments.compare).
+
+        stages = Stages(out, {"config": ..., "runs": ...})
+        rows = stages.get("course", lambda: report.outcomes(cfg, runs, 128))   # JSON form
+    """
+
+    def __init__(self, root: pathlib.Path, inputs: dict):
+        self.root = root / "stages"
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.key = hashlib.sha256(json.dumps(inputs, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        self.timings: dict[str, float] = {}
+
+    def get(self, name: str, fn):
+        path = self.root / f"{name}.json"
+        if path.is_file():
+            saved = load_json(path)
+            if saved.get("key") == self.key:
+                self.timings[name] = saved["wall_s"]
+                return saved["value"]
+        t = time.perf_counter()
+        value = fn()
+        wall = time.perf_counter() - t
+        save_json(path, {"key": self.key, "wall_s": wall, "value": value})
+        self.timings[name] = wall
+        return load_json(path)["value"]  # the JSON form, as a re-run would see it

@@ -64,3 +64,26 @@ def smoke_run(tmp_path_factory):
     )
     assert p.returncode == 0, p.stderr[-3000:]
     return run
+
+
+@pytest.fixture(scope="session")
+def compare_quick(tmp_path_factory, smoke_run):
+    """`python -m experiments.compare --quick` once per session (one CPU device): DDPG seed 0 is the
+    smoke run (reused, as a finished seed is); Brax's SAC and PPO (test_brax) and the gradient
+    method are trained by it. Returns (out, runs, completed process); read-only for the tests."""
+    import shutil
+
+    root = tmp_path_factory.mktemp("compare")
+    out, runs = root / "docs", root / "runs"
+    shutil.copytree(smoke_run, runs / "ddpg" / "seed-0")
+    p = subprocess.run(
+        [sys.executable, "-m", "experiments.compare", "--quick", "--out", str(out), "--runs", str(runs)],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+        cwd=pathlib.Path(__file__).resolve().parent.parent,
+        env=dict(os.environ, SALAMANDER_CPU_DEVICES="1"),
+    )
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
+    return out, runs, p
+

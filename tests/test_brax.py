@@ -1,9 +1,6 @@
 """Brax's own training stack on the registered env: its wrappers, PPO and SAC, unchanged."""
 
 import json
-import pathlib
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -14,7 +11,6 @@ from brax.envs.wrappers import training as brax_wrappers
 import salamander_mjx as sm
 from tests.conftest import SMALL
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -43,23 +39,46 @@ def test_brax_auto_reset_restarts_the_episode_as_reset_does(tiny_cfg):
     assert int(np.asarray(s.info["episode_step"])[0]) == 3  # the env's own count, restarted
 
 
-def _train(agent: str) -> dict:
-    proc = subprocess.run(
-        [sys.executable, "-m", "tests._brax_train", agent],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=1200,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return json.loads(proc.stdout.strip().splitlines()[-1])
-
-
 @pytest.mark.parametrize("agent", ["ppo", "sac"])
-def test_brax_agent_trains_on_the_env(agent):
-    """PPO on `envs.get_environment("salamander")`, SAC on `sm.make_env`: Brax's own trainers,
-    unchanged, a few steps on a tiny config (each in its own process: tests/_brax_train.py)."""
-    r = _train(agent)
-    assert np.isfinite(r["eval_reward"]), r
-    assert r["params_finite"], r
-    assert r["action_shape"] == [1, sm.cpg.N_PARAMS] and r["action_max_abs"] <= 1.0, r
+def test_brax_agent_trains_on_the_registered_env(agent, compare_quick):
+    """Brax's own PPO and SAC trainers, unchanged, on `envs.get_environment("salamander")` for the
+    smoke config's budget (run by experiments.compare --quick, the session's `compare_quick`): the
+    run finishes with finite parameters, its checkpoints hold the env steps of the budget, and the
+    policy `brax_agents.policy` reads back from the last checkpoint acts as Brax's own final policy
+    (on probe observations whose actions differ, so a policy ignoring its input would not pass)."""
+    from salamander_mjx import brax_agents
+
+    _, runs, _ = compare_quick
+    run = runs / agent / "seed-0"
+    done = json.loads((run / "done.json").read_text())
+    assert done["params_finite"], done
+    acts = np.asarray(done["probe_actions"])
+    assert acts.shape == (8, sm.cpg.N_PARAMS) and np.abs(acts).max() <= 1.0
+    assert acts.std(axis=0).max() > 1e-4 and done["checkpoint_policy_max_diff"] < 1e-6, done
+    steps = [s for s, _ in brax_agents.checkpoints(run)]
+    assert steps[-1] >= sm.load_config("smoke").train.total_env_steps and steps == sorted(set(steps))
+    assert [p["env_steps"] for p in done["progress"]][1:] == steps  # a checkpoint at each curve point
+
+
+def test_brax_agents_settings_match_the_ddpg_budget():
+    """Both agents get the config's envs, env steps, discount and a curve point per DDPG curve
+    point; SAC DDPG's batch, updates per env step, warm-up and tau; bad agents are refused."""
+    from salamander_mjx import brax_agents
+
+    cfg = sm.load_config("default")
+    for agent in ("ppo", "sac"):
+        kw = brax_agents.settings(agent, cfg)
+        assert (kw["num_envs"], kw["num_timesteps"], kw["discounting"]) == (512, 32768, cfg.ddpg.gamma)
+        assert kw["num_evals"] == 4 + 1 and kw["episode_length"] == 60
+    sac = brax_agents.settings("sac", cfg)
+    assert (sac["batch_size"], sac["grad_updates_per_step"], sac["min_replay_size"], sac["tau"]) == (
+        256,
+        256,
+        5 * 512,
+        cfg.ddpg.tau,
+    )
+    ppo = brax_agents.settings("ppo", cfg)
+    per_update = ppo["batch_size"] * ppo["num_minibatches"] * ppo["unroll_length"]
+    assert per_update % 512 == 0 and 32768 // per_update >= 8  # Brax's own constraint; >= 8 updates
+    with pytest.raises(ValueError, match="agent='td3'.*allowed ppo, sac"):
+        brax_agents.settings("td3", cfg)

@@ -1,0 +1,543 @@
+"""Every learner side by side on one env, one physics and one budget: writes docs/comparison.md.
+
+    python -m experiments.compare [--quick] [--out DIR] [--runs DIR] [--ddpg-runs DIR] [--seeds 0,1,2]
+                                  [--episodes N] [--grad-iterations N] [--grad-horizon S]
+                                  [--grad-starts K] [--config NAME] [key=value ...]
+
+Rows: DDPG (ours: `training.train_seeds`, the runs of `python -m experiments.train`), SAC and PPO
+(Brax's own trainers on `sm.make_env`, `salamander_mjx.brax_agents`), gradient-based adaptation
+of the mud gait through MJX (`salamander_mjx.adaptation`), and the fixed gaits: the best fixed
+switch, PAPER_GROUND and the Table 1 switch. Every learner runs the seeds (>= 3) on the config's
+budget: `train.num_envs` parallel envs for `train.total_env_steps` env steps (the gradient method
+spends what its iterations x starts x horizon cost, counted in the same env steps).
+
+Success: each seed's final policy on the same ceil(--episodes / seeds) starts of the course (at
+least train.curve_episodes), pooled over the seeds, so a learner's row rests on >= --episodes
+episodes (per-seed rates beside); DDPG's seeds and the fixed gaits on --episodes starts each (the
+first of them the learners' starts; the stage experiments.reproduce saves as "course", reused when
+its inputs match). Learning curves: success on `train.curve_episodes` starts at each point of the
+learning curve (DDPG: its run's own curve; Brax: its checkpoints; gradient: its iterates), against
+env steps and against wall-clock (the run's own clock from its start, curve evaluations excluded);
+"env steps / wall-clock to 80 %" is the first curve point at >= 0.8, per seed.
+
+Nothing is lost on an interruption: training runs live under --runs (a finished run is reused, a
+Brax run restarts), and every evaluation is saved as it finishes under <out>/comparison/stages,
+keyed by its inputs (`rundir.Stages`): re-running the same command resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from experiments._setup import cli_config, set_cpu_devices, setup_jax
+
+LEARNERS = ("ddpg", "sac", "ppo", "gradient")
+LABELS = {
+    "ddpg": "DDPG (ours)",
+    "sac": "SAC (Brax)",
+    "ppo": "PPO (Brax)",
+    "gradient": "gradient adaptation (MJX)",
+}
+FIXED = ("best_switch", "paper_ground", "paper_switch")
+TARGET = 0.8
+DIFFERENTIABLE = ["sim.iterations=1", "sim.cone=pyramidal", "sim.ctrl_dt=0.1"]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="toy size (smoke config): the whole pipeline")
+    ap.add_argument("--out", default="docs", help="where comparison.md and comparison/ go (default docs)")
+    ap.add_argument("--runs", default=None, help="Brax and gradient runs (default runs/compare[-quick])")
+    ap.add_argument("--ddpg-runs", default=None, help="DDPG runs, one seed-K each (default <runs>/ddpg)")
+    ap.add_argument("--seeds", default=None, help="seeds of every learner (default 0,1,2; quick 0)")
+    ap.add_argument("--episodes", type=int, default=None, help="final eval episodes per seed (default 128)")
+    ap.add_argument("--grad-iterations", type=int, default=None, help="Adam steps (default 16; quick 2)")
+    ap.add_argument("--grad-horizon", type=float, default=None, help="rollout per start [s] (default 3)")
+    ap.add_argument("--grad-starts", type=int, default=None, help="starts per iteration (default 4)")
+    ap.add_argument(
+        "--train-only",
+        default=None,
+        help="train (or finish) only these learners' runs and stop, e.g. gradient or sac,ppo: "
+        "separate processes can train different learners at once, the full command then reuses them",
+    )
+    ap.add_argument("--config", default=None, help="config (default: default; quick: smoke)")
+    ap.add_argument("overrides", nargs="*", help="config overrides, e.g. terrain.mud_friction=0.3")
+    args = ap.parse_args(argv)
+    args.argv = list(argv if argv is not None else sys.argv[1:])
+    args.seeds = args.seeds or ("0" if args.quick else "0,1,2")
+    try:
+        seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--seeds is {args.seeds!r}; expected comma-separated integers, e.g. 0,1,2")
+    if not seeds or len(set(seeds)) != len(seeds):
+        ap.error(f"--seeds is {args.seeds!r}; expected distinct seeds")
+    only = [x.strip() for x in (args.train_only or "").split(",") if x.strip()]
+    bad = [x for x in only if x not in LEARNERS]
+    if bad:
+        ap.error(f"--train-only: {bad[0]!r} is not a learner; allowed {', '.join(LEARNERS)}")
+    args.train_only = only
+    episodes = args.episodes if args.episodes is not None else (4 if args.quick else 128)
+    if episodes < 1:
+        ap.error(f"--episodes is {episodes}; expected a positive count")
+    set_cpu_devices()
+    setup_jax()
+    name = args.config or ("smoke" if args.quick else "default")
+    overrides = args.overrides
+    cfg = cli_config(name, overrides)
+    grad_cfg = cli_config(name, overrides + DIFFERENTIABLE)
+    if cfg is None or grad_cfg is None:
+        return 2
+    from salamander_mjx import adaptation
+
+    try:
+        acfg = adaptation.AdaptConfig(
+            iterations=_default(args.grad_iterations, 2 if args.quick else 16),
+            horizon_s=_default(args.grad_horizon, 0.3 if args.quick else 3.0),
+            starts=_default(args.grad_starts, 2 if args.quick else 4),
+        )
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return run(args, cfg, grad_cfg, acfg, seeds, episodes)
+
+
+def _default(value, default):
+    return default if value is None else value
+
+
+def _first_at(points: list[dict], key: str) -> float | None:
+    """`key` of the first curve point with success >= TARGET (None: not reached)."""
+    for p in points:
+        if p["success"] >= TARGET:
+            return p[key]
+    return None
+
+
+def ddpg_curve(run_dir) -> list[dict]:
+    """DDPG's own learning curve from its metrics.jsonl: env steps, wall-clock [s] since the launch
+    minus the earlier curve evaluations, success on train.curve_episodes starts."""
+    from salamander_mjx import rundir
+
+    out, spent = [], 0.0
+    for m in rundir.RunDir(run_dir).metrics():
+        if np.isfinite(m.get("curve_success_rate", np.nan)):
+            out.append(
+                {
+                    "env_steps": int(m["env_steps"]),
+                    "wall_s": float(m["elapsed_s"]) - spent,
+                    "success": float(m["curve_success_rate"]),
+                }
+            )
+            spent += float(m["curve_s"])
+    return out
+
+
+def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
+    from salamander_mjx import (
+        adaptation,
+        brax_agents,
+        plots,
+        report,
+        rundir,
+        training,
+    )
+    from salamander_mjx import config as C
+
+    t0 = time.perf_counter()
+    out = pathlib.Path(args.out)
+    res_dir = out / "comparison"
+    res_dir.mkdir(parents=True, exist_ok=True)
+    runs = pathlib.Path(args.runs or ("runs/compare-quick" if args.quick else "runs/compare"))
+    ddpg_dir = pathlib.Path(args.ddpg_runs) if args.ddpg_runs else runs / "ddpg"
+    from experiments.reproduce import check_runs
+
+    check_runs(cfg, ddpg_dir, seeds)
+    for agent in ("sac", "ppo"):
+        for s in seeds:
+            _check_brax_run(agent, cfg, s, runs / agent / f"seed-{s}")
+
+    # Training: DDPG (resumes), Brax (a finished run is reused), gradient (a stage per seed).
+    todo = args.train_only or LEARNERS
+    if "ddpg" in todo and training.train_seeds(cfg, ddpg_dir, seeds, progress=not args.quick) is None:
+        print("stopped: the training checkpoint is saved; re-run the same command to resume", file=sys.stderr)
+        return 1
+    ddpg_runs = [ddpg_dir / f"seed-{s}" for s in seeds]
+    brax = {a: [runs / a / f"seed-{s}" for s in seeds] for a in ("sac", "ppo")}
+    for agent, dirs in brax.items():
+        for s, d in zip(seeds, dirs):
+            if agent in todo:
+                brax_agents.train(agent, cfg, s, d)
+    grad_stages = rundir.Stages(runs / "gradient", {"config": C.to_dict(grad_cfg), "adapt": vars(acfg)})
+    grads = {}
+    for s in seeds:
+        if "gradient" in todo:
+            grads[s] = grad_stages.get(f"seed-{s}", lambda s=s: adaptation.adapt(grad_cfg, acfg, seed=s))
+    if args.train_only:
+        print(f"trained {', '.join(args.train_only)} (--train-only): run without it for the comparison")
+        return 0
+
+    cfg_eval = C.from_dict({**C.to_dict(cfg), "seed": 0})  # the eval starts: key i of PRNGKey(0)
+    inputs = {
+        "config": C.to_dict(cfg_eval),
+        "episodes": episodes,
+        "runs": [str(r) for r in ddpg_runs],
+        "checkpoints": [str(rundir.RunDir(r).latest_checkpoint()) for r in ddpg_runs],
+    }
+    stages = rundir.Stages(res_dir, inputs)  # the same inputs as experiments.reproduce's "course"
+    course = stages.get("course", lambda: report.outcomes(cfg_eval, ddpg_runs, episodes))
+    rows = {r["name"]: r for r in course}
+
+    n_curve = cfg.train.curve_episodes
+    stages_b = rundir.Stages(
+        res_dir,
+        {
+            "config": C.to_dict(cfg_eval),
+            "episodes": episodes,
+            "curve_episodes": n_curve,
+            "brax": {
+                a: [[str(p) for _, p in brax_agents.checkpoints(d)] for d in ds] for a, ds in brax.items()
+            },
+            "gradient": {str(s): g["mud_params"] for s, g in grads.items()},
+        },
+    )
+    # Every learner's points (Brax checkpoints, gradient iterates): the finals in one batched
+    # evaluation on `episodes` starts, the earlier curve points in another on the first `n_curve`
+    # of those starts (a final's curve point is its first n_curve episodes: the same starts).
+    points = _points(cfg, acfg, brax, grads)
+    per_seed = max(n_curve, math.ceil(episodes / len(seeds)))  # a learner's row pools >= episodes
+    finals = stages_b.get(
+        "learners_final",
+        lambda: _evaluate([p for p in points if p["final"]], cfg_eval, per_seed, min(n_curve, per_seed)),
+    )
+    earlier = [p for p in points if not p["final"]]
+    mids = (
+        stages_b.get("learners_curve", lambda: _evaluate(earlier, cfg_eval, n_curve, n_curve))
+        if earlier
+        else {}
+    )
+    curves = {"ddpg": [ddpg_curve(r) for r in ddpg_runs]}
+    for key in ("sac", "ppo", "gradient"):
+        rows[key] = finals["rows"][key] | {"name": key}
+        pts = [p for p in finals["points"] + mids.get("points", []) if p["learner"] == key]
+        curves[key] = [
+            sorted((p for p in pts if p["seed"] == i), key=lambda p: p["env_steps"])
+            for i in range(len(seeds))
+        ]
+    rows["ddpg"] = rows.pop("policy")
+    rows["ddpg"]["name"] = "ddpg"
+
+    budget = {
+        "ddpg": [_ddpg_budget(r) for r in ddpg_runs],
+        **{a: [_brax_budget(d) for d in ds] for a, ds in brax.items()},
+        "gradient": [_grad_budget(cfg, acfg, g) for g in grads.values()],
+    }
+    table = [_learner_row(k, rows[k], curves[k], budget[k]) for k in LEARNERS]
+    table += [_fixed_row(rows[f]) for f in FIXED]
+    figs = {
+        "curves.png": plots.compare_curves(curves, LABELS, [rows[f] for f in FIXED], TARGET),
+        "success.png": plots.outcome_success(
+            [rows[k] | {"label": LABELS[k]} for k in LEARNERS] + [rows[f] for f in FIXED],
+            "every learner, same course",
+        ),
+    }
+    plots.save(figs, res_dir)
+    import brax
+
+    from experiments.reproduce import machine
+
+    result = {
+        "command": " ".join(["python -m experiments.compare", *args.argv]),
+        "machine": machine(),
+        "brax_version": brax.__version__,
+        "seeds": seeds,
+        "episodes": episodes,
+        "learner_episodes": per_seed,
+        "curve_episodes": n_curve,
+        "budget_env_steps": cfg.train.total_env_steps,
+        "num_envs": cfg.train.num_envs,
+        "settings": {
+            "ddpg": C.to_dict(cfg)["ddpg"],
+            "sac": brax_agents.settings("sac", cfg),
+            "ppo": brax_agents.settings("ppo", cfg),
+            "gradient": vars(acfg) | {"physics": DIFFERENTIABLE},
+        },
+        "table": table,
+        "curves": curves,
+        "stage_wall_s": {
+            **stages.timings,
+            **stages_b.timings,
+            **{f"gradient_{k}": v for k, v in grad_stages.timings.items()},
+        },
+        "wall_s": time.perf_counter() - t0,
+    }
+    rundir.save_json(res_dir / "comparison.json", result)
+    md = out / "comparison.md"
+    md.write_text(markdown(result, res_dir.relative_to(out) if res_dir.is_relative_to(out) else res_dir))
+    for r in table:
+        print(
+            f"{r['label']:<42} success {r['success']:.3f} +- {r['success_se']:.3f}  "
+            f"to 80 %: {r['to_target_words']}"
+        )
+    print(f"wrote {md} and {res_dir}/ in {result['wall_s']:.0f} s")
+    return 0
+
+
+def _check_brax_run(agent: str, cfg, seed: int, d: pathlib.Path) -> None:
+    """Refuse a saved Brax run of other settings (it would be reused as if it were this config's)."""
+    from salamander_mjx import brax_agents, rundir
+
+    f = d / "settings.json"
+    if not f.is_file():
+        return
+    saved = rundir.load_json(f)["brax"]
+    want = brax_agents.settings(agent, cfg, seed)
+    diff = [k for k in sorted(set(saved) | set(want)) if saved.get(k) != want.get(k)]
+    if diff:
+        k = diff[0]
+        raise SystemExit(
+            f"error: {d} was trained with {k}={saved.get(k)!r}, this config gives {want.get(k)!r}; "
+            "use another --runs or move that run away"
+        )
+
+
+def _points(cfg, acfg, brax: dict, grads: dict) -> list[dict]:
+    """The learning-curve points of SAC, PPO (each checkpoint) and the gradient method (evenly
+    spaced iterates): learner, seed index, env steps, wall-clock [s], policy, final (the last)."""
+    from salamander_mjx import brax_agents, cpg, policy, rundir
+
+    out = []
+    for agent, dirs in brax.items():
+        for i, d in enumerate(dirs):
+            prog = {p["env_steps"]: p for p in rundir.load_json(pathlib.Path(d) / "progress.json")}
+            found = brax_agents.checkpoints(d)
+            for j, (steps, path) in enumerate(found):
+                pol = brax_agents.policy(path, agent.upper())
+                final = j == len(found) - 1
+                out.append(_point(agent, i, steps, prog[steps]["elapsed_s"], pol, final))
+    k = max(1, min(4, acfg.iterations))
+    its = sorted({int(round(x)) for x in np.linspace(acfg.iterations / k, acfg.iterations, k)})
+    for i, g in enumerate(grads.values()):
+        for it in its:
+            h = g["history"][it - 1]
+            pol = policy.by_terrain(cpg.PAPER_GROUND, h["params_after"], "gradient")
+            out.append(
+                _point("gradient", i, _grad_steps(cfg, acfg, it), h["wall_s"], pol, it == acfg.iterations)
+            )
+    return out
+
+
+def _point(learner, seed, steps, wall, pol, final) -> dict:
+    return {
+        "learner": learner,
+        "seed": seed,
+        "env_steps": int(steps),
+        "wall_s": float(wall),
+        "policy": pol,
+        "final": final,
+    }
+
+
+def _evaluate(points: list[dict], cfg, episodes: int, n_curve: int) -> dict:
+    """Every point's policy on the same `episodes` starts (one batched rollout): each point's success
+    on the first `n_curve` starts, and one row per learner pooling its points (its finals)."""
+    from salamander_mjx import evaluation, report
+
+    evs = evaluation.evaluate(cfg, [p["policy"] for p in points], episodes)
+    evs = [evs] if isinstance(evs, dict) else evs
+    out = [
+        {k: v for k, v in p.items() if k != "policy"} | {"success": float(np.mean(e["reached"][:n_curve]))}
+        for p, e in zip(points, evs)
+    ]
+    rows = {}
+    for learner in dict.fromkeys(p["learner"] for p in points):
+        mine = [e for p, e in zip(points, evs) if p["learner"] == learner]
+        rows[learner] = report.row(learner, mine)
+        rows[learner]["per_seed_success"] = [float(np.mean(e["reached"])) for e in mine]
+    return {"points": out, "rows": rows}
+
+
+def _grad_steps(cfg, acfg, iterations: int) -> int:
+    """Env steps (of the course's control step) that `iterations` gradient iterations simulate."""
+    return int(round(iterations * acfg.starts * acfg.horizon_s / cfg.sim.ctrl_dt))
+
+
+def _ddpg_budget(run_dir) -> dict:
+    from salamander_mjx import rundir
+
+    m = rundir.RunDir(run_dir).metrics()
+    curve = sum(float(x["curve_s"]) for x in m if np.isfinite(x.get("curve_s", np.nan)))
+    return {"env_steps": int(m[-1]["env_steps"]), "wall_s": float(m[-1]["elapsed_s"]) - curve}
+
+
+def _brax_budget(d) -> dict:
+    from salamander_mjx import rundir
+
+    p = rundir.load_json(pathlib.Path(d) / "progress.json")[-1]
+    return {"env_steps": int(p["env_steps"]), "wall_s": float(p["elapsed_s"])}
+
+
+def _grad_budget(cfg, acfg, g: dict) -> dict:
+    return {"env_steps": _grad_steps(cfg, acfg, acfg.iterations), "wall_s": float(g["wall_s"])}
+
+
+def _learner_row(key: str, row: dict, curves: list, budget: list) -> dict:
+    steps = [_first_at(c, "env_steps") for c in curves]
+    walls = [_first_at(c, "wall_s") for c in curves]
+    reached = [s for s in steps if s is not None]
+    if reached:
+        w = [x for x in walls if x is not None]
+        words = (
+            f"{len(reached)} of {len(curves)} seeds: {np.median(reached):.0f} env steps, "
+            f"{np.median(w) / 60:.1f} min (median)"
+        )
+    else:
+        words = "not reached"
+    return {
+        "key": key,
+        "label": LABELS[key],
+        "success": row["success"],
+        "success_se": row["success_se"],
+        "episodes": row["episodes"],
+        "per_seed_success": row.get("per_seed_success"),
+        "progress_m": row["progress_m"],
+        "exploded": row["exploded"],
+        "env_steps": float(np.mean([b["env_steps"] for b in budget])),
+        "wall_s": float(np.mean([b["wall_s"] for b in budget])),
+        "to_target_env_steps": steps,
+        "to_target_wall_s": walls,
+        "to_target_words": words,
+        "final_curve_success": [c[-1]["success"] if c else None for c in curves],
+    }
+
+
+def _fixed_row(row: dict) -> dict:
+    return {
+        "key": row["name"],
+        "label": row["label"],
+        "success": row["success"],
+        "success_se": row["success_se"],
+        "episodes": row["episodes"],
+        "per_seed_success": None,
+        "progress_m": row["progress_m"],
+        "exploded": row["exploded"],
+        "env_steps": 0.0,
+        "wall_s": 0.0,
+        "to_target_env_steps": None,
+        "to_target_wall_s": None,
+        "to_target_words": "fixed gait (no learning)",
+        "final_curve_success": None,
+    }
+
+
+def markdown(res: dict, fig_dir) -> str:
+    s, m = res["settings"], res["machine"]
+    lines = [
+        "# Every learner side by side",
+        "",
+        f"Generated by `{res['command']}` on {m['date']} "
+        f"({m['cpu_count']} CPUs, jax {m['jax']}, mujoco {m['mujoco']}, "
+        f"brax {res['brax_version']}), {res['wall_s'] / 60:.0f} min for this command "
+        "(training runs reused where they were already finished).",
+        "",
+        f"Same env (`sm.make_env`), same physics, same budget: {res['num_envs']} parallel envs, "
+        f"{res['budget_env_steps']} env steps (1 env step = one control step of the course), "
+        f"seeds {', '.join(map(str, res['seeds']))} for every learner (the `env` in `sm.make_env(cfg)`"
+        " is Brax's registered `salamander`). Success: each seed's final policy on the same "
+        f"{res['learner_episodes']} starts, pooled over the seeds; DDPG's seeds and the fixed gaits on "
+        f"{res['episodes']} starts each, the first {res['learner_episodes']} of them the same (± binomial "
+        f"s.e., episodes in brackets, per-seed rates beside). Learning curves: {res['curve_episodes']} "
+        "starts per point; wall-clock is each run's own clock from its start (compilation included, "
+        "curve evaluations excluded).",
+        "",
+        "| controller | success | per seed | progress [m] | exploded | env steps | wall-clock "
+        "| to 80 % success |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in res["table"]:
+        per = ", ".join(f"{x:.2f}" for x in r["per_seed_success"]) if r["per_seed_success"] else ""
+        steps = f"{r['env_steps']:.0f}" if r["env_steps"] else "-"
+        wall = f"{r['wall_s'] / 60:.1f} min" if r["wall_s"] else "-"
+        lines.append(
+            f"| {r['label']} | {r['success']:.3f} ± {r['success_se']:.3f} ({r['episodes']}) | {per} | "
+            f"{r['progress_m']:.2f} | {r['exploded']:.3f} | {steps} | {wall} | {r['to_target_words']} |"
+        )
+    lines += [
+        "",
+        *verdict(res["table"]),
+        "",
+        f"![success against env steps and wall-clock]({fig_dir}/curves.png)",
+    ]
+    lines += [
+        "",
+        f"![final success]({fig_dir}/success.png)",
+        "",
+        "## Settings",
+        "",
+        "- DDPG (ours): the config's `ddpg` section, pre-trained on PAPER_GROUND "
+        "(`python -m experiments.train`): "
+        f"batch {s['ddpg']['batch_size']}, {s['ddpg']['updates_per_step']} updates per batched env step, "
+        f"gamma {s['ddpg']['gamma']}, tau {s['ddpg']['tau']}, {s['ddpg']['critics']} critics.",
+        f"- SAC (Brax `sac.train`, its own 256-256 networks, from scratch): {_kw(s['sac'])}.",
+        f"- PPO (Brax `ppo.train`, its own networks, from scratch): {_kw(s['ppo'])}.",
+        f"- Gradient adaptation (`adaptation.adapt`): Adam on z (mud gait = tanh z, from PAPER_GROUND), "
+        f"{s['gradient']['iterations']} iterations of {s['gradient']['starts']} fresh starts x "
+        f"{s['gradient']['horizon_s']:g} s, mud {s['gradient']['mud_start']:g} m ahead, in the "
+        "differentiable "
+        f"physics ({', '.join(s['gradient']['physics'])}); evaluated as a terrain switch (PAPER_GROUND on "
+        "ground) in the course's own physics. Its env steps are the simulated seconds of its rollouts in "
+        "control steps of the course (each also costs a backward pass).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def verdict(table: list[dict]) -> list[str]:
+    """Which learner wins on env steps and on wall-clock, in words, from the table."""
+    learners = [r for r in table if r["key"] in LEARNERS]
+    fixed = [r for r in table if r["key"] not in LEARNERS]
+    best_fixed = max(fixed, key=lambda r: r["success"])
+
+    def median_reached(r, key):
+        got = [x for x in (r[f"to_target_{key}"] or []) if x is not None]
+        return (np.median(got), len(got)) if len(got) * 2 > len(r[f"to_target_{key}"]) else (None, len(got))
+
+    out = []
+    for key, unit in (("env_steps", "env steps"), ("wall_s", "wall-clock")):
+        ranked = [(median_reached(r, key), r) for r in learners]
+        reached = sorted(((m, r) for (m, _), r in ranked if m is not None), key=lambda x: x[0])
+        if reached:
+            m, r = reached[0]
+            amount = f"{m:.0f} env steps" if key == "env_steps" else f"{m / 60:.1f} min"
+            out.append(
+                f"- On {unit}: **{r['label']}** is first to {TARGET:.0%} success "
+                f"({amount}, median over its seeds)."
+            )
+        else:
+            out.append(
+                f"- On {unit}: no learner reached {TARGET:.0%} success within the budget "
+                "in most of its seeds."
+            )
+    top = max(learners, key=lambda r: r["success"])
+    others = sorted((r for r in learners if r is not top), key=lambda r: -r["success"])
+    gap = ", ".join(f"{r['label']} {r['success']:.2f} ± {r['success_se']:.2f}" for r in others)
+    out.append(
+        f"- Final success at the same budget: **{top['label']}** "
+        f"{top['success']:.2f} ± {top['success_se']:.2f} "
+        f"(then {gap}); the best fixed gait, {best_fixed['label']}, {best_fixed['success']:.2f} ± "
+        f"{best_fixed['success_se']:.2f}."
+    )
+    return out
+
+
+def _kw(d: dict) -> str:
+    return ", ".join(f"{k} {v}" for k, v in d.items() if k not in ("seed", "num_eval_envs"))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,86 @@
+"""experiments.compare --quick end to end (every learner's row from a real toy run), reuse of the
+saved stages on a re-run, and bad input refused before anything trains."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+LABELS = (
+    "DDPG (ours)",
+    "SAC (Brax)",
+    "PPO (Brax)",
+    "gradient adaptation (MJX)",
+    "best fixed switch",
+    "PAPER_GROUND",
+    "Table 1 switch",
+)
+
+
+def _compare(*args, timeout=1500):
+    return subprocess.run(
+        [sys.executable, "-m", "experiments.compare", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+        env=dict(os.environ, SALAMANDER_CPU_DEVICES="1"),
+    )
+
+
+def test_quick_writes_every_row(compare_quick):
+    out, runs, p = compare_quick
+    res = json.loads((out / "comparison" / "comparison.json").read_text())
+    table = res["table"]
+    assert [r["key"] for r in table] == [
+        "ddpg",
+        "sac",
+        "ppo",
+        "gradient",
+        "best_switch",
+        "paper_ground",
+        "paper_switch",
+    ]
+    for r in table:
+        assert 0.0 <= r["success"] <= 1.0 and np.isfinite(r["success_se"]) and r["episodes"] == 4, r
+    for r in table[:4]:  # learners: a real budget spent, a curve with at least one point per seed
+        assert r["env_steps"] > 0 and r["wall_s"] > 0 and len(r["per_seed_success"]) == 1, r
+        assert all(c is not None for c in r["final_curve_success"]), r
+    assert (
+        table[1]["env_steps"] >= res["budget_env_steps"] and table[2]["env_steps"] >= res["budget_env_steps"]
+    )
+    for agent in ("sac", "ppo"):
+        d = runs / agent / "seed-0"
+        assert (d / "done.json").is_file() and list((d / "checkpoints").iterdir()), agent
+    md = (out / "comparison.md").read_text()
+    for label in LABELS:
+        assert label in md, label
+    for fig in ("curves.png", "success.png"):
+        f = out / "comparison" / fig
+        assert f.is_file() and f.stat().st_size > 10_000 and f"comparison/{fig}" in md, fig
+
+
+def test_rerun_reuses_every_run_and_stage(compare_quick):
+    """The same command again trains and evaluates nothing: the same table, from the saved stages."""
+    out, runs, _ = compare_quick
+    before = json.loads((out / "comparison" / "comparison.json").read_text())
+    p = _compare("--quick", "--out", str(out), "--runs", str(runs))
+    assert p.returncode == 0, p.stderr[-3000:]
+    after = json.loads((out / "comparison" / "comparison.json").read_text())
+    assert after["table"] == before["table"] and after["stage_wall_s"] == before["stage_wall_s"]
+
+
+def test_bad_input_is_refused_naming_it(tmp_path):
+    p = _compare("--quick", "--seeds", "0,x", "--out", str(tmp_path))
+    assert p.returncode == 2 and "--seeds is '0,x'" in p.stderr, p.stderr[-500:]
+    p = _compare("--quick", "--grad-iterations", "-1", "--out", str(tmp_path))
+    assert p.returncode == 2 and "iterations=-1" in p.stderr, p.stderr[-500:]
+    run = tmp_path / "runs" / "sac" / "seed-0"
+    run.mkdir(parents=True)
+    (run / "settings.json").write_text(json.dumps({"agent": "sac", "seed": 0, "brax": {"num_envs": 999}}))
+    p = _compare("--quick", "--out", str(tmp_path), "--runs", str(tmp_path / "runs"))
+    assert p.returncode != 0 and "num_envs=999" in p.stderr, p.stderr[-500:]
