@@ -231,6 +231,8 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
         ]
     rows["ddpg"] = rows.pop("policy")
     rows["ddpg"]["name"] = "ddpg"
+    if rows["ddpg"]["per_seed_success"] is None:  # report.row leaves it out for a single seed
+        rows["ddpg"]["per_seed_success"] = [rows["ddpg"]["success"]]
 
     budget = {
         "ddpg": [_ddpg_budget(r) for r in ddpg_runs],
@@ -297,7 +299,8 @@ def _check_brax_run(agent: str, cfg, seed: int, d: pathlib.Path) -> None:
         return
     saved = rundir.load_json(f)["brax"]
     want = brax_agents.settings(agent, cfg, seed)
-    diff = [k for k in sorted(set(saved) | set(want)) if saved.get(k) != want.get(k)]
+    # a recorded value that differs first, then a setting the saved run does not record
+    diff = [k for k in sorted(saved) if saved[k] != want.get(k)] + [k for k in sorted(want) if k not in saved]
     if diff:
         k = diff[0]
         raise SystemExit(
@@ -481,8 +484,8 @@ def markdown(res: dict, fig_dir) -> str:
         "",
         "- DDPG (ours): the config's `ddpg` section, pre-trained on PAPER_GROUND "
         "(`python -m experiments.train`): "
-        f"batch {s['ddpg']['batch_size']}, {s['ddpg']['updates_per_step']} updates per batched env step, "
-        f"gamma {s['ddpg']['gamma']}, tau {s['ddpg']['tau']}, {s['ddpg']['critics']} critics.",
+        f"batch {s['ddpg']['batch_size']}, updates per batched env step {s['ddpg']['updates_per_step']}, "
+        f"gamma {s['ddpg']['gamma']}, tau {s['ddpg']['tau']}, critics {s['ddpg']['critics']}.",
         f"- SAC (Brax `sac.train`, its own 256-256 networks, from scratch): {_kw(s['sac'])}.",
         f"- PPO (Brax `ppo.train`, its own networks, from scratch): {_kw(s['ppo'])}.",
         f"- Gradient adaptation (`adaptation.adapt`): Adam on z (mud gait = tanh z, from PAPER_GROUND), "

@@ -153,7 +153,7 @@ def train(agent: str, cfg: Config, seed: int, out, log=print) -> dict:
     # Brax's own final policy against ours read back from the last checkpoint, on probe inputs.
     obs = probe_observations()
     theirs = np.asarray(make_policy(params, deterministic=True)(obs, jax.random.PRNGKey(0))[0])
-    ours = np.asarray(policy_lib.act(policy(ckpt), obs))
+    ours = np.asarray(policy_lib.act(policy(out), obs))
     done = {
         "agent": agent,
         "seed": seed,
