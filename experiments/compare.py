@@ -46,6 +46,7 @@ LABELS = {
 }
 FIXED = ("best_switch", "paper_ground", "paper_switch")
 TARGET = 0.8
+HALF = 0.5  # the verdict's fallback threshold when no learner reaches TARGET
 DIFFERENTIABLE = ["sim.iterations=1", "sim.cone=pyramidal", "sim.ctrl_dt=0.1"]
 
 
@@ -111,10 +112,10 @@ def _default(value, default):
     return default if value is None else value
 
 
-def _first_at(points: list[dict], key: str) -> float | None:
-    """`key` of the first curve point with success >= TARGET (None: not reached)."""
+def _first_at(points: list[dict], key: str, target: float = TARGET) -> float | None:
+    """`key` of the first curve point with success >= target (None: not reached)."""
     for p in points:
-        if p["success"] >= TARGET:
+        if p["success"] >= target:
             return p[key]
     return None
 
@@ -414,6 +415,8 @@ def _learner_row(key: str, row: dict, curves: list, budget: list) -> dict:
         "wall_s": float(np.mean([b["wall_s"] for b in budget])),
         "to_target_env_steps": steps,
         "to_target_wall_s": walls,
+        "to_half_env_steps": [_first_at(c, "env_steps", HALF) for c in curves],
+        "to_half_wall_s": [_first_at(c, "wall_s", HALF) for c in curves],
         "to_target_words": words,
         "final_curve_success": [c[-1]["success"] if c else None for c in curves],
     }
@@ -433,6 +436,8 @@ def _fixed_row(row: dict) -> dict:
         "wall_s": 0.0,
         "to_target_env_steps": None,
         "to_target_wall_s": None,
+        "to_half_env_steps": None,
+        "to_half_wall_s": None,
         "to_target_words": "fixed gait (no learning)",
         "final_curve_success": None,
     }
@@ -506,25 +511,31 @@ def verdict(table: list[dict]) -> list[str]:
     fixed = [r for r in table if r["key"] not in LEARNERS]
     best_fixed = max(fixed, key=lambda r: r["success"])
 
-    def median_reached(r, key):
-        got = [x for x in (r[f"to_target_{key}"] or []) if x is not None]
-        return (np.median(got), len(got)) if len(got) * 2 > len(r[f"to_target_{key}"]) else (None, len(got))
+    def first(level: str, key: str):
+        """The learner whose median over its seeds is first at a level, if most of its seeds got
+        there: (median, seeds that got there, seeds, row), or None."""
+        best = None
+        for r in learners:
+            vals = r[f"to_{level}_{key}"]
+            got = [x for x in vals if x is not None]
+            if len(got) * 2 > len(vals) and (best is None or np.median(got) < best[0]):
+                best = (float(np.median(got)), len(got), len(vals), r)
+        return best
 
     out = []
     for key, unit in (("env_steps", "env steps"), ("wall_s", "wall-clock")):
-        ranked = [(median_reached(r, key), r) for r in learners]
-        reached = sorted(((m, r) for (m, _), r in ranked if m is not None), key=lambda x: x[0])
-        if reached:
-            m, r = reached[0]
-            amount = f"{m:.0f} env steps" if key == "env_steps" else f"{m / 60:.1f} min"
+        for level, rate in (("target", TARGET), ("half", HALF)):
+            hit = first(level, key)
+            if hit:
+                m, k, n, r = hit
+                amount = f"{m:.0f} env steps" if key == "env_steps" else f"{m / 60:.1f} min"
+                out.append(
+                    f"- On {unit}: **{r['label']}** is first to {rate:.0%} success on the learning curve "
+                    f"({amount}, median over the {k} of {n} seeds that got there)."
+                )
+                break
             out.append(
-                f"- On {unit}: **{r['label']}** is first to {TARGET:.0%} success "
-                f"({amount}, median over its seeds)."
-            )
-        else:
-            out.append(
-                f"- On {unit}: no learner reached {TARGET:.0%} success within the budget "
-                "in most of its seeds."
+                f"- On {unit}: no learner reached {rate:.0%} success within the budget in most of its seeds."
             )
     top = max(learners, key=lambda r: r["success"])
     others = sorted((r for r in learners if r is not top), key=lambda r: -r["success"])
