@@ -710,6 +710,7 @@ def compare_curves(curves: dict, labels: dict, fixed_rows: list, target: float):
         ax.set(
             xlabel=xlabel, ylabel="reached the target", ylim=(-0.02, 1.02), title=f"success against {xlabel}"
         )
-    axes[0].legend(fontsize=7, loc="upper left")
+    axes[0].set_xscale("log")  # the gradient method's env steps are orders of magnitude fewer
+    axes[0].legend(fontsize=7, loc="center")
     fig.tight_layout()
     return fig
