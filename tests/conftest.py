@@ -48,20 +48,29 @@ def batched_reset(small_env):
     return jax.jit(jax.vmap(small_env.reset))
 
 
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def run_command(module: str, *args, timeout: int = 600) -> subprocess.CompletedProcess:
+    """`python -m <module> <args>` in a fresh process from the repository root, on one CPU device,
+    output captured (the command tests' way of running a command as a user does)."""
+    return subprocess.run(
+        [sys.executable, "-m", module, *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+        env=dict(os.environ, SALAMANDER_CPU_DEVICES="1"),
+    )
+
+
 @pytest.fixture(scope="session")
 def smoke_run(tmp_path_factory):
     """`python -m experiments.train --config smoke` (seed 0, one CPU device) in a fresh process, once
     per session: the finished run directory, shared read-only by the command tests (test_train_cli,
     test_reproduce); a test that changes a run copies it first."""
     run = tmp_path_factory.mktemp("smoke_run") / "run"
-    p = subprocess.run(
-        [sys.executable, "-m", "experiments.train", "--config", "smoke", "--out", str(run)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=pathlib.Path(__file__).resolve().parent.parent,
-        env=dict(os.environ, SALAMANDER_CPU_DEVICES="1"),
-    )
+    p = run_command("experiments.train", "--config", "smoke", "--out", run)
     assert p.returncode == 0, p.stderr[-3000:]
     return run
 
@@ -76,14 +85,7 @@ def compare_quick(tmp_path_factory, smoke_run):
     root = tmp_path_factory.mktemp("compare")
     out, runs = root / "docs", root / "runs"
     shutil.copytree(smoke_run, runs / "ddpg" / "seed-0")
-    p = subprocess.run(
-        [sys.executable, "-m", "experiments.compare", "--quick", "--out", str(out), "--runs", str(runs)],
-        capture_output=True,
-        text=True,
-        timeout=1800,
-        cwd=pathlib.Path(__file__).resolve().parent.parent,
-        env=dict(os.environ, SALAMANDER_CPU_DEVICES="1"),
-    )
+    p = run_command("experiments.compare", "--quick", "--out", out, "--runs", runs, timeout=1800)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
     return out, runs, p
 

@@ -2,14 +2,10 @@
 saved stages on a re-run, and bad input refused before anything trains."""
 
 import json
-import os
-import pathlib
-import subprocess
-import sys
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+from tests.conftest import run_command
 LABELS = (
     "DDPG (ours)",
     "SAC (Brax)",
@@ -21,15 +17,8 @@ LABELS = (
 )
 
 
-def _compare(*args, timeout=1500):
-    return subprocess.run(
-        [sys.executable, "-m", "experiments.compare", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,
-        env=dict(os.environ, SALAMANDER_CPU_DEVICES="1"),
-    )
+def _compare(*args):
+    return run_command("experiments.compare", *args, timeout=1500)
 
 
 def test_quick_writes_every_row(compare_quick):
