@@ -149,6 +149,9 @@ def test_sigterm_saves_and_exits_cleanly(tmp_path):
 
     run = tmp_path / "run"
     e = dict(os.environ, SALAMANDER_CPU_DEVICES="1")
+    # Files, not pipes: XLA logs hundreds of kB to stderr when it loads cached executables, and a
+    # pipe nobody reads fills at 64 kB and blocks the child before its first chunk.
+    out_f, err_f = open(tmp_path / "stdout.txt", "w"), open(tmp_path / "stderr.txt", "w")
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -162,9 +165,8 @@ def test_sigterm_saves_and_exits_cleanly(tmp_path):
         ],
         cwd=ROOT,
         env=e,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        stdout=out_f,
+        stderr=err_f,
     )
     try:
         deadline = time.time() + 300
@@ -176,10 +178,14 @@ def test_sigterm_saves_and_exits_cleanly(tmp_path):
         else:
             pytest.fail("no chunk finished within 300 s")
         proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=120)
+        proc.wait(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
+        out_f.close()
+        err_f.close()
+    out = (tmp_path / "stdout.txt").read_text()
+    err = (tmp_path / "stderr.txt").read_text()
     assert proc.returncode == 0, err[-2000:]
     assert "stop requested" in out
     assert (run / "checkpoints" / "LATEST").is_file()
