@@ -54,6 +54,10 @@ class SimConfig:
     integrator: str = _f("implicitfast",
                          "MuJoCo integrator; implicitfast integrates the joint damping implicitly "
                          "(stable at large mud damping)", choices=("implicitfast", "euler"))
+    backend: str = _f("mjx", "physics stepping: mjx (MJX in JAX: differentiable, runs on accelerators) or c "
+                      "(C MuJoCo's batched stepping through a JAX callback: faster on a CPU, no jax.grad; "
+                      "docs/performance.md)", choices=("mjx", "c"))
+    c_threads: int = _f(0, "threads of the C backend's batch (0: one per CPU core)", 0, 1024)
     cone: str = _f("elliptic", "friction cone; elliptic is stable at few solver iterations here, pyramidal "
                    "is needed for jax.grad (elliptic gives NaN gradients at zero slip)",
                    choices=("elliptic", "pyramidal"))

@@ -211,6 +211,19 @@ for _s, _r, _k, _sign in CONNECTIONS:
     BIAS_SIGN[_k, _r, _s] = float(_sign)
 
 
+# The coupling as incoming edges: oscillator i receives from INCOMING[i, m] (m < MAX_INCOMING; at
+# most 4: two body neighbours, the contralateral partner and a limb), through kind INCOMING_KIND
+# with bias sign INCOMING_SIGN; INCOMING_MASK is 0 for unused slots (which point at i itself).
+MAX_INCOMING = int(max(np.sum(CONNECTIONS[:, 1] == i) for i in range(N_OSC)))
+INCOMING = np.tile(np.arange(N_OSC, dtype=np.int32)[:, None], (1, MAX_INCOMING))
+INCOMING_KIND = np.zeros((N_OSC, MAX_INCOMING), np.int32)
+INCOMING_SIGN = np.zeros((N_OSC, MAX_INCOMING), np.float32)
+INCOMING_MASK = np.zeros((N_OSC, MAX_INCOMING), np.float32)
+for _s, _r, _k, _sign in CONNECTIONS:
+    _m = int(INCOMING_MASK[_r].sum())
+    INCOMING[_r, _m], INCOMING_KIND[_r, _m], INCOMING_SIGN[_r, _m], INCOMING_MASK[_r, _m] = _s, _k, _sign, 1.0
+
+
 class CPGState(NamedTuple):
     """Oscillator state; every field [20] (or [..., 20] batched)."""
 
@@ -220,7 +233,9 @@ class CPGState(NamedTuple):
 
 
 class Unpacked(NamedTuple):
-    """The 26 parameters as the arrays the ODE uses."""
+    """The 26 parameters as the arrays the ODE uses (shapes for one env; `derivative`, `step`,
+    `body_setpoints` and `limb_phase` also take every field and state with batch axes after the
+    oscillator axis, e.g. nu [20, num_envs], the layout `SalamanderEnv.step_batch` uses)."""
 
     eps: jax.Array  # [6]
     rho: jax.Array  # []
@@ -228,6 +243,8 @@ class Unpacked(NamedTuple):
     R: jax.Array  # [20] target amplitudes after saturation
     W: jax.Array  # [20, 20] coupling weights, receiver x sender
     PHI: jax.Array  # [20, 20] phase biases (receiver ahead of sender at lock)
+    w_in: jax.Array  # [20, MAX_INCOMING] weight of each incoming edge (INCOMING; 0: unused slot)
+    phi_in: jax.Array  # [20, MAX_INCOMING] phase bias of each incoming edge [rad]
 
 
 def to_action(params) -> jax.Array:
@@ -265,14 +282,22 @@ def unpack(params: jax.Array, cfg: CPGConfig) -> Unpacked:
     w, phi = p[16:26:2], p[17:26:2]
     W = jnp.einsum("k,kij->ij", w, jnp.asarray(KIND_MASK))
     PHI = jnp.einsum("k,kij->ij", phi, jnp.asarray(BIAS_SIGN))
-    return Unpacked(eps, rho, nu, R, W, PHI)
+    w_in = w[INCOMING_KIND] * INCOMING_MASK
+    phi_in = phi[INCOMING_KIND] * INCOMING_SIGN
+    return Unpacked(eps, rho, nu, R, W, PHI, w_in, phi_in)
 
 
 def derivative(u: Unpacked, s: CPGState) -> CPGState:
     """Time derivative of the oscillator state, eq. (6)."""
     th, r, rd = s
-    diff = th[None, :] - th[:, None] + u.PHI  # [i, j] = theta_j - theta_i + phi
-    coupling = jnp.sum(u.W * r[None, :] * jnp.sin(diff), axis=1)
+    # sum_j W_ij r_j sin(theta_j - theta_i + phi_ij) over the (at most 4) incoming edges of each
+    # oscillator rather than the 20 x 20 matrix (80 sines instead of 400: the CPG was the costliest
+    # part of a batched substep with the C backend). Indexing is on the leading (oscillator) axis,
+    # so batch axes may follow it.
+    coupling = 0.0
+    for m in range(MAX_INCOMING):
+        src = INCOMING[:, m]
+        coupling = coupling + u.w_in[:, m] * r[src] * jnp.sin(th[src] - th + u.phi_in[:, m])
     th_dot = TWO_PI * u.nu + coupling
     r_ddot = u.rho * (0.25 * u.rho * (u.R - r) - rd)
     return CPGState(th_dot, rd, r_ddot)

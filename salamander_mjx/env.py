@@ -43,7 +43,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from salamander_mjx import constants as C
-from salamander_mjx import cpg, robot, terrain
+from salamander_mjx import cphysics, cpg, robot, terrain
 from salamander_mjx.config import Config, load_config
 
 # ----- observation schema ------------------------------------------------------------------
@@ -145,6 +145,11 @@ class SalamanderEnv(Env):
         self.n_substeps = self.cfg.n_substeps
         self.ctrl_dt = self.n_substeps * self.cfg.sim.sim_dt
         self.terrain_default = terrain.TerrainParams.from_config(self.cfg.terrain)
+        self.c_physics = (
+            cphysics.CPhysics(self.mj_model, self.idx.contact_geoms, self.cfg.sim.c_threads)
+            if self.cfg.sim.backend == "c"
+            else None
+        )
         mj_data = mujoco.MjData(self.mj_model)
         mujoco.mj_forward(self.mj_model, mj_data)
         self.init_qpos = np.array(mj_data.qpos, np.float32)
@@ -274,19 +279,37 @@ class SalamanderEnv(Env):
 
     def step_batch(self, state: State, action: jax.Array) -> State:
         """`jax.vmap(step)` for a batch (state leaves [num_envs, ...], action [num_envs, 26]), built
-        as a scan over substeps of the batched substep rather than a vmap of the scan: the same
-        computation, traced in one pass (vmap of a scan traces its body and then batches its
-        jaxpr again; measured: the training chunk traces in 2.85 s instead of 3.65 s,
-        docs/performance.md)."""
+        for speed: the CPG does not depend on the physics, so its n_substeps steps run first, in
+        one scan with the env axis last (`cpg` takes batch axes after the oscillator axis: each op
+        is then a contiguous vector over the envs), giving each substep's body setpoints and limb
+        phases; then one scan over substeps of the batched physics substep (servo law, terrain,
+        mud, physics) reads them. The same computation as `vmap(step)` (tests/test_env.py);
+        tracing a scan of the batched substep rather than a vmap of the scan also takes 2.85 s
+        instead of 3.65 s (docs/performance.md)."""
         state = jax.vmap(self._episode_start)(state)
         params = jax.vmap(cpg.from_action)(action)
         u = jax.vmap(lambda p: cpg.unpack(p, self.cfg.cpg))(params)
+        env_last = lambda t: jax.tree.map(lambda x: jnp.moveaxis(x, 0, -1), t)  # noqa: E731
+        env_first = lambda t: jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), t)  # noqa: E731
+        u_t, dt, gain = env_last(u), self.cfg.sim.sim_dt, self.cfg.cpg.limb_gain
+
+        def cpg_substep(c, _):
+            c = cpg.step(u_t, c, dt, self.cfg.cpg.integrator)
+            return c, (cpg.body_setpoints(u_t, c), cpg.limb_phase(c, gain))
+
+        cs0 = env_last(state.info["cpg"])
+        cs_t, (body, limb) = jax.lax.scan(cpg_substep, cs0, None, length=self.n_substeps)
+        cs = env_first(cs_t)
+        setpoints = (jnp.moveaxis(body, -1, 1), jnp.moveaxis(limb, -1, 1))  # [n_substeps, num_envs, 6 / 4]
         tp = state.info["terrain"]
-        v_sub = jax.vmap(self._substep_peak)
-        carry = (state.pipeline_state, state.info["cpg"], jnp.zeros((action.shape[0], 2), jnp.float32))
-        (data, cs, peak), _ = jax.lax.scan(
-            lambda c, _: (v_sub(u, tp, *c), None), carry, None, length=self.n_substeps
-        )
+        v_sub = jax.vmap(self._physics_substep_peak)
+
+        def substep(c, sp):
+            data, peak = c
+            return v_sub(tp, data, peak, *sp), None
+
+        carry = (state.pipeline_state, jnp.zeros((action.shape[0], 2), jnp.float32))
+        (data, peak), _ = jax.lax.scan(substep, carry, setpoints)
         return jax.vmap(self._finish_step)(state, params, data, cs, peak)
 
     def _finish_step(
@@ -376,12 +399,23 @@ class SalamanderEnv(Env):
 
     def substep(self, u: cpg.Unpacked, tp: terrain.TerrainParams, data: mjx.Data, cs: cpg.CPGState):
         """One physics substep: CPG ODE, PD servo targets, terrain contact properties and mud
-        forces (from the kinematics of the previous substep), then `mjx.step`."""
-        dt = self.cfg.sim.sim_dt
-        cs = cpg.step(u, cs, dt, self.cfg.cpg.integrator)
+        forces (from the kinematics of the previous substep), then the physics step
+        (`physics_substep`)."""
+        cs = cpg.step(u, cs, self.cfg.sim.sim_dt, self.cfg.cpg.integrator)
+        gain = self.cfg.cpg.limb_gain
+        return self.physics_substep(tp, data, cpg.body_setpoints(u, cs), cpg.limb_phase(cs, gain)), cs
+
+    def physics_substep(self, tp: terrain.TerrainParams, data: mjx.Data, body_setpoints, limb_phase):
+        """The substep after the CPG: servo targets from the CPG's body setpoints [6] and limb
+        phases [4] (rad), terrain contact properties and mud forces from `data`, then `mjx.step`
+        (sim.backend=mjx) or C MuJoCo's `mj_step` (sim.backend=c, `cphysics`)."""
+        ctrl = self.servo_targets_from(body_setpoints, limb_phase, data.qpos)
+        data = data.replace(ctrl=ctrl, qfrc_applied=self.mud_forces(tp, data))
+        if self.c_physics is not None:
+            friction, margin = terrain.contact_properties(tp, data.geom_xpos[self.idx.contact_geoms, 1])
+            return self.c_physics.step(data, friction, margin)
         model = terrain.apply_to_model(self.mjx_model, tp, self.idx, data.geom_xpos)
-        data = data.replace(ctrl=self.servo_targets(u, cs, data.qpos), qfrc_applied=self.mud_forces(tp, data))
-        return mjx.step(model, data), cs
+        return mjx.step(model, data)
 
     def integrate(self, u, tp, data, cs, n: int):
         """`n` substeps in one `lax.scan`; returns (data, cpg state)."""
@@ -398,21 +432,34 @@ class SalamanderEnv(Env):
         return data, cs, peak
 
     def _substep_peak(self, u, tp, data, cs, peak):
-        """`substep`, carrying peak [2]: the largest |qvel| and the largest girdle speed [m/s] seen
-        in any substep so far (inf if NaN)."""
+        """`substep`, carrying peak [2] (`_peak`)."""
         data, cs = self.substep(u, tp, data, cs)
+        return data, cs, self._peak(data, peak)
+
+    def _physics_substep_peak(self, tp, data, peak, body_setpoints, limb_phase):
+        data = self.physics_substep(tp, data, body_setpoints, limb_phase)
+        return data, self._peak(data, peak)
+
+    def _peak(self, data, peak):
+        """peak [2]: the largest |qvel| and the largest girdle speed [m/s] seen in any substep so
+        far, updated with `data` (inf if NaN)."""
         speed = jnp.max(jnp.abs(jnp.nan_to_num(data.qvel, nan=jnp.inf)))
         g = self.idx.girdle_bodies
         girdle = terrain.point_velocity(data.cvel, data.subtree_com, g, self.idx.root_body, data.xipos[g])
         girdle = jnp.max(jnp.nan_to_num(jnp.linalg.norm(girdle, axis=-1), nan=jnp.inf))
-        return data, cs, jnp.maximum(peak, jnp.stack([speed, girdle]))
+        return jnp.maximum(peak, jnp.stack([speed, girdle]))
 
     def servo_targets(self, u: cpg.Unpacked, cs: cpg.CPGState, qpos: jax.Array) -> jax.Array:
+        """Actuator targets [10] for CPG state `cs` (`servo_targets_from`)."""
+        gain = self.cfg.cpg.limb_gain
+        return self.servo_targets_from(cpg.body_setpoints(u, cs), cpg.limb_phase(cs, gain), qpos)
+
+    def servo_targets_from(self, body_setpoints: jax.Array, limb_phase: jax.Array, qpos: jax.Array):
         """Actuator targets [10]: body Theta_k (eq. 7), then each limb's q + e (eq. 8), with e the
         limb's lag behind g theta (`limb_lag`) where it lags and 0 (hold) where it runs ahead."""
         q_limb = qpos[self.idx.limb_qpos]
-        lag = limb_lag(cpg.limb_phase(cs, self.cfg.cpg.limb_gain), q_limb)
-        return jnp.concatenate([cpg.body_setpoints(u, cs), q_limb + jnp.maximum(lag, 0.0)])
+        lag = limb_lag(limb_phase, q_limb)
+        return jnp.concatenate([body_setpoints, q_limb + jnp.maximum(lag, 0.0)])
 
     def mud_forces(self, tp: terrain.TerrainParams, data) -> jax.Array:
         """Mud resistance as qfrc_applied [nv] for the current state of `data`."""
