@@ -73,8 +73,13 @@ class CPhysics:
         self._shapes = {f: np.shape(getattr(d, f)) for f in _STATE + ("ctrl", "qfrc_applied") + _DERIVED}
         self._shapes["time"] = ()
         # The C mass matrix is sparse (the lower triangle, row by row); MJX's Data holds it dense.
-        self._m_rows = np.repeat(np.arange(mj_model.nv), mj_model.M_rownnz)
-        self._m_cols = np.asarray(mj_model.M_colind)
+        # dense[i, j] = M[_m_index[i, j]], an index into the sparse values with one zero appended
+        # (a gather: XLA's CPU scatter of the same was a large share of the substep).
+        nv, nm = mj_model.nv, len(mj_model.M_colind)
+        self._m_index = np.full((nv, nv), nm, np.int32)
+        rows = np.repeat(np.arange(nv), mj_model.M_rownnz)
+        self._m_index[rows, mj_model.M_colind] = np.arange(nm)
+        self._m_index[mj_model.M_colind, rows] = np.arange(nm)
         self.step = self._make_step()
 
     # ----- host side ----------------------------------------------------------------------
@@ -140,9 +145,8 @@ class CPhysics:
             outs = raw(data.time, data.qpos, data.qvel, data.qacc_warmstart, data.ctrl, data.qfrc_applied,
                        friction, margin)
             new = dict(zip(_STATE + _DERIVED, outs))
-            nv = self.model.nv
-            m_dense = jnp.zeros((nv, nv), jnp.float32).at[self._m_rows, self._m_cols].set(new.pop("M"))
-            m_dense = m_dense + jnp.tril(m_dense, -1).T
+            m_sparse = new.pop("M")
+            m_dense = jnp.concatenate([m_sparse, jnp.zeros((1,), m_sparse.dtype)])[self._m_index]
             new["xmat"] = new["xmat"].reshape(data.xmat.shape)
             new["geom_xmat"] = new["geom_xmat"].reshape(data.geom_xmat.shape)
             return data.replace(**new, _impl=data._impl.replace(M=m_dense))
