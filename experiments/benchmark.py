@@ -60,6 +60,7 @@ class Workload:
         import salamander_mjx as sm
 
         self.cfg, self.n_steps = cfg, n_steps
+        self._envs = {}
         self.env = sm.make_env(cfg)
         _, sp = sm.cpg.simulate(sm.cpg.PAPER_GROUND, n_steps * cfg.sim.sim_dt, cfg.sim.sim_dt, cfg.cpg)
         self.ctrl = np.asarray(sp[1:], np.float64)  # [n_steps, 10]; cumulative limb targets
@@ -107,6 +108,33 @@ class Workload:
         rollout.rollout(m, datas, x0, ctrl[:, :2])  # warm the pool
         dt = _median_time(lambda: rollout.rollout(m, datas, x0, ctrl))
         return n_envs * self.n_steps / dt
+
+    def env_sps(self, n_envs, backend, sharding=None, repeats=2):
+        """The full env step (`step_batch`: CPG, servo law, terrain, mud, physics, reward, guards)
+        with physics backend `backend` ("mjx" or "c"), from the start line with the Table 1 gait:
+        physics substeps/s (n_envs x n_substeps per env step); returns (sps, compile_s)."""
+        import dataclasses
+
+        import jax
+        import jax.numpy as jnp
+
+        import salamander_mjx as sm
+
+        if backend not in self._envs:
+            cfg = dataclasses.replace(self.cfg, sim=dataclasses.replace(self.cfg.sim, backend=backend))
+            self._envs[backend] = sm.make_env(cfg)
+        env = self._envs[backend]
+        keys = jax.random.split(jax.random.PRNGKey(0), n_envs)
+        s0 = jax.jit(jax.vmap(env.reset))(keys)
+        if sharding is not None:
+            s0 = jax.device_put(s0, sharding)
+        a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (n_envs, 26))
+        f = jax.jit(env.step_batch)
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(s0, a))
+        compile_s = time.perf_counter() - t0
+        dt = _median_time(lambda: jax.block_until_ready(f(s0, a)), repeats)
+        return n_envs * env.n_substeps / dt, compile_s
 
     def env_vs_bare(self, n_envs, n_env_steps):
         """Full env step (CPG, terrain, mud, reward, obs) vs bare mjx.step with the same substeps."""
@@ -311,6 +339,40 @@ def main(argv=None) -> int:
             f"{n:>6}{one:>11.0f}{many:>11.0f}{c1:>10.0f}{c2:>10.0f}{best / c2:>8.3f}{comp:>10.1f}", flush=True
         )
     out["physics"] = rows
+
+    # 1b. The env step with each physics backend, against bare C MuJoCo on the same model.
+    env_sizes = [64, 256] if quick else [64, 256, 1024, 4096]
+    print(
+        "\nenv step (CPG, servo law, terrain, mud, physics, reward, guards) with each backend, physics "
+        f"substeps/s; bare C = mujoco.rollout of the model ({n_steps} steps, open-loop controls)"
+    )
+    print(
+        f"{'envs':>6}{'env C':>10}{'env MJX 1':>11}{f'env MJX {n_dev}':>11}{'bare C 1':>10}{'bare C 2':>10}"
+        f"{'C/bareC2':>10}{'C/MJX':>8}"
+    )
+    backend_rows = []
+    for n in env_sizes:
+        c_env, c_comp = w.env_sps(n, "c")
+        mjx_one, mjx_comp = w.env_sps(n, "mjx", repeats=1 if n >= 1024 else 2)
+        mjx_many = (
+            w.env_sps(n, "mjx", sharding=sh, repeats=1 if n >= 1024 else 2)[0]
+            if sh is not None and n % n_dev == 0
+            else float("nan")
+        )
+        c1, c2 = w.c_sps(n, 1), w.c_sps(n, 2)
+        best_mjx = max(mjx_one, mjx_many) if mjx_many == mjx_many else mjx_one
+        backend_rows.append(
+            dict(envs=n, env_c_sps=c_env, env_mjx_sps_1dev=mjx_one, env_mjx_sps_sharded=mjx_many,
+                 devices=n_dev,
+                 bare_c1_sps=c1, bare_c2_sps=c2, c_over_bare_c2=c_env / c2, c_over_mjx=c_env / best_mjx,
+                 compile_c_s=c_comp, compile_mjx_s=mjx_comp)
+        )
+        print(
+            f"{n:>6}{c_env:>10.0f}{mjx_one:>11.0f}{mjx_many:>11.0f}{c1:>10.0f}{c2:>10.0f}{c_env / c2:>10.3f}"
+            f"{c_env / best_mjx:>8.2f}",
+            flush=True,
+        )
+    out["backends"] = backend_rows
 
     # 2. Full env step against bare physics.
     n_ov = 64 if quick else 256

@@ -108,13 +108,13 @@ class CPhysics:
             g = self.contact_geoms
             v["geom_friction"][:, g] = flat(friction, (len(g), 3))
             v["geom_margin"][:, g] = flat(margin, (len(g),))
-            before = b.warning[:, _DIVERGED, 0].copy()
+            before = b.warning[:, _DIVERGED, 1].copy()
             failed = np.zeros(n, bool)
             try:
                 b.step(nstep=1)
             except mj_batch.SimulationError as e:  # those kept their state; count them as diverged
                 failed[np.asarray(e.ids)] = True
-            failed |= np.any(b.warning[:, _DIVERGED, 0] > before, axis=1)
+            failed |= np.any(b.warning[:, _DIVERGED, 1] > before, axis=1)
             out = []
             for f in _STATE + _DERIVED:
                 x = np.array(v[f], np.float32).reshape(lead + self._shapes[f])

@@ -1,0 +1,111 @@
+"""sim.backend=c (C MuJoCo's batched stepping through a JAX callback) against sim.backend=mjx."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import salamander_mjx as sm
+from salamander_mjx import cphysics
+
+_QPOS_TOL = 2e-4  # [m, rad] one 5 ms step, float32 MJX vs float64 C (as tests/test_mjx_vs_c.py)
+_QVEL_TOL = 2e-2  # [m/s, rad/s]
+
+
+def _envs(overrides):
+    return {b: sm.make_env(sm.load_config("smoke", overrides + [f"sim.backend={b}"])) for b in ("mjx", "c")}
+
+
+def test_one_substep_matches_mjx_from_states_along_a_trajectory():
+    # Converged solvers (as tests/test_mjx_vs_c.py) and torque limits out of the way, so that the
+    # two backends solve the same problem; one control step = one 5 ms substep.
+    over = ["sim.iterations=50", "sim.ls_iterations=50", "robot.limb_torque=100", "robot.body_torque=100",
+            "sim.ctrl_dt=0.005", "task.episode_length_s=5", "terrain.mud_start=0.3"]
+    envs = _envs(over)
+    n = 16
+    mjx_env = envs["mjx"]
+    s = jax.jit(jax.vmap(mjx_env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
+    a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (n, 26))
+    step = {b: jax.jit(e.step_batch) for b, e in envs.items()}
+    checked = 0
+    for k in range(120):  # 0.6 s of walking with MJX; compare one step of each backend every 20
+        if k % 20 == 19:
+            one = {b: f(s, a) for b, f in step.items()}
+            qm, qc = (np.asarray(one[b].pipeline_state.qpos) for b in ("mjx", "c"))
+            vm, vc = (np.asarray(one[b].pipeline_state.qvel) for b in ("mjx", "c"))
+            ok = np.asarray(one["mjx"].info["bad_state"] == 0)
+            assert ok.all()
+            np.testing.assert_allclose(qc, qm, atol=_QPOS_TOL)
+            np.testing.assert_allclose(vc, vm, atol=_QVEL_TOL)
+            # The forward-pass fields the env reads come back too (same positions: tight).
+            for f in ("xpos", "geom_xpos", "subtree_com"):
+                np.testing.assert_allclose(
+                    getattr(one["c"].pipeline_state, f), getattr(one["mjx"].pipeline_state, f), atol=1e-4
+                )
+            checked += n
+        s = step["mjx"](s, a)
+    assert checked == 6 * n
+
+
+def test_outcomes_over_128_random_starts_agree_within_sampling_error():
+    """A short rollout on a course whose mud starts 0.25 m ahead: progress and the share of envs
+    past 0.45 m after 2 s from 128 random starts, both backends at the default solver."""
+    over = ["train.num_envs=128", "sim.ctrl_dt=0.5", "task.episode_length_s=10", "terrain.mud_start=0.25"]
+    envs = _envs(over)
+    n = 128
+    keys = jax.random.split(jax.random.PRNGKey(1), n)
+    a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (n, 26))
+    y = {}
+    for b, env in envs.items():
+        s = jax.jit(jax.vmap(env.reset))(keys)
+        f = jax.jit(env.step_batch)
+        for _ in range(4):
+            s = f(s, a)
+        assert float(s.info["bad_state"].sum()) <= 2
+        y[b] = np.asarray(sm.env.girdle_y(s.obs))
+    se = np.hypot(y["mjx"].std(), y["c"].std()) / np.sqrt(n)
+    assert abs(y["c"].mean() - y["mjx"].mean()) < 3 * se + 1e-3, (y["c"].mean(), y["mjx"].mean(), se)
+    pc, pm = (np.mean(y[b] > 0.45) for b in ("c", "mjx"))
+    p = 0.5 * (pc + pm)
+    assert abs(pc - pm) < 3 * np.sqrt(2 * p * (1 - p) / n) + 1e-9, (pc, pm)
+    assert y["mjx"].mean() > 0.1  # the robots walked: the comparison is not of two standing starts
+
+
+def test_grad_through_the_c_backend_is_refused_in_one_line():
+    env = sm.make_env(sm.load_config("smoke", ["sim.backend=c"]))
+    s = env.reset(jax.random.PRNGKey(0))
+
+    def progress(action):
+        return env.step(s, action).obs[4]
+
+    a = sm.cpg.to_action(sm.cpg.PAPER_GROUND)
+    with pytest.raises(cphysics.CBackendGradientError, match="sim.backend=mjx"):
+        jax.grad(progress)(a)
+    assert np.isfinite(float(jax.jit(progress)(a)))  # the forward pass itself works
+
+
+def test_nested_vmap_and_single_env_step_give_the_batched_result():
+    env = sm.make_env(sm.load_config("smoke", ["sim.backend=c"]))
+    keys = jax.random.split(jax.random.PRNGKey(2), 6)
+    s = jax.jit(jax.vmap(env.reset))(keys)
+    a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (6, 26))
+    flat = jax.jit(env.step_batch)(s, a)
+    nested = jax.jit(jax.vmap(jax.vmap(env.step)))(
+        jax.tree.map(lambda x: x.reshape((2, 3) + x.shape[1:]), s), a.reshape(2, 3, 26)
+    )
+    single = jax.jit(env.step)(jax.tree.map(lambda x: x[4], s), a[4])
+    q = np.asarray(flat.pipeline_state.qpos)
+    np.testing.assert_allclose(np.asarray(nested.pipeline_state.qpos).reshape(6, -1), q, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(single.pipeline_state.qpos), q[4], atol=1e-6)
+
+
+def test_a_diverging_simulation_comes_back_as_nan_and_is_reset_by_the_env():
+    env = sm.make_env(sm.load_config("smoke", ["sim.backend=c"]))
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 3))
+    # Env 1 starts with an absurd velocity: C MuJoCo flags it (bad qvel / qacc) and we return NaN.
+    d = s.pipeline_state
+    s = s.replace(pipeline_state=d.replace(qvel=d.qvel.at[1].set(1e12)))
+    a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (3, 26))
+    nxt = jax.jit(env.step_batch)(s, a)
+    assert list(np.asarray(nxt.info["bad_state"])) == [0.0, 1.0, 0.0]
+    assert np.isfinite(np.asarray(nxt.obs)).all() and np.isfinite(np.asarray(nxt.pipeline_state.qpos)).all()
