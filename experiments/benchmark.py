@@ -26,6 +26,17 @@ import time
 REPEATS = 3
 
 
+def _sizes(text: str) -> list:
+    """--env-sizes: comma-separated batch sizes >= 1."""
+    try:
+        sizes = [int(x) for x in text.split(",")]
+    except ValueError:
+        sizes = []
+    if not sizes or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated integers >= 1, e.g. 64,1024")
+    return sizes
+
+
 def _parse(argv):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small sizes, a few minutes")
@@ -36,6 +47,13 @@ def _parse(argv):
         default=os.cpu_count() or 1,
         help="split the CPU into N XLA devices (default: one per core) and measure the batch "
         "sharded over them beside the single-device figure",
+    )
+    ap.add_argument(
+        "--env-sizes",
+        type=_sizes,
+        default=None,
+        help="comma-separated batch sizes of the backend table (default: 64,256 with --quick, else "
+        "64,256,1024,4096)",
     )
     ap.add_argument("--config", default="default")
     ap.add_argument("overrides", nargs="*", help="config overrides for the baseline model")
@@ -267,6 +285,57 @@ def _train_startup(cache_dir: str, config: str, overrides, n_chunks: int = 2, ti
     return res
 
 
+def _train_figures(overrides, config, backend_rows) -> dict:
+    """`experiments.train` in fresh processes (cold cache, then warm): start-up, steady env steps/s,
+    updates/s and the physics share (the env step's own time at this batch size, from the backend
+    rows, over the loop's time per step)."""
+    import salamander_mjx as sm
+
+    tc = sm.load_config(config, overrides)
+    backend = tc.sim.backend
+    # Read chunks until two have learned (the first ddpg.warmup_steps batched steps only collect).
+    learning = -(-tc.ddpg.warmup_steps // tc.train.steps_per_chunk) + 2
+    with tempfile.TemporaryDirectory() as cache:
+        t_cold = _train_startup(cache, config, overrides, n_chunks=1)
+        t_warm = _train_startup(cache, config, overrides, n_chunks=learning, timeout=1800)
+    train = {"cold": t_cold, "warm": t_warm}
+    learned = [c for c in t_warm.get("chunks", []) if c[1] > 0]
+    if not learned:
+        print(f"\ntraining loop ({backend}): not measured ({t_cold}, {t_warm})")
+        return train
+    sps = learned[-1][2]  # steady state: the last learning chunk read
+    train["collect_env_steps_per_s"] = t_warm["chunks"][0][2]
+    batched_per_s = sps / tc.train.num_envs
+    below = [r for r in backend_rows if r["envs"] <= tc.train.num_envs]
+    near = max(below, key=lambda r: r["envs"]) if below else None
+    phys = None
+    if near is not None and backend == "c":
+        phys = near["env_c_sps"]
+    elif near is not None:
+        sharded = near["env_mjx_sps_sharded"]
+        phys = max(near["env_mjx_sps_1dev"], sharded if sharded == sharded else 0.0)
+    train.update(
+        env_steps_per_s=sps,
+        updates_per_s=batched_per_s * tc.ddpg.updates_per_step,
+        physics_share=(sps * tc.n_substeps / phys) if phys else None,
+        first_step_s=t_warm["ready_s"] + 1.0 / batched_per_s,
+    )
+    share = f"{100 * train['physics_share']:.0f} %" if phys else "n/a"
+    print(
+        f"\ntraining loop, sim.backend={backend} ({tc.train.num_envs} envs, "
+        f"{tc.ddpg.updates_per_step} updates of batch {tc.ddpg.batch_size} per step): {sps:.0f} env steps/s, "
+        f"{train['updates_per_s']:.1f} updates/s; env-step share {share} (env step alone at "
+        f"{near['envs'] if near else '-'} envs: {phys or float('nan'):.0f} substeps/s)"
+    )
+    print(
+        f"train start-up ({backend}): cold {t_cold.get('ready_s')} s to a compiled chunk; warm cache "
+        f"{t_warm['ready_s']:.1f} s (compile {t_warm['train_chunk_compile_s']:.1f} s); first training step "
+        f"~{train['first_step_s']:.1f} s",
+        flush=True,
+    )
+    return train
+
+
 def main(argv=None) -> int:
     args = _parse(argv)
     if args.cpu_devices < 1:
@@ -296,6 +365,7 @@ def main(argv=None) -> int:
             "jax": jax.__version__,
             "mujoco": mujoco.__version__,
             "devices": jax.device_count(),
+            "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}",
         },
         "config": args.config,
         "overrides": args.overrides,
@@ -342,6 +412,8 @@ def main(argv=None) -> int:
 
     # 1b. The env step with each physics backend, against bare C MuJoCo on the same model.
     env_sizes = [64, 256] if quick else [64, 256, 1024, 4096]
+    if args.env_sizes:
+        env_sizes = args.env_sizes
     print(
         "\nenv step (CPG, servo law, terrain, mud, physics, reward, guards) with each backend, physics "
         f"substeps/s; bare C = mujoco.rollout of the model ({n_steps} steps, open-loop controls)"
@@ -417,43 +489,16 @@ def main(argv=None) -> int:
     out["compile"] = {"cold": cold, "warm": warm}
     print(f"\nenv step compile (64 envs, fresh process): cold {cold}, warm cache {warm}")
 
-    # 6. The training loop: start-up cold and warm, then its throughput and share of physics.
+    # 6. The training loop with each backend: start-up cold and warm, then its throughput.
     if not quick:
-        with tempfile.TemporaryDirectory() as cache:
-            t_cold = _train_startup(cache, args.config, args.overrides, n_chunks=1)
-            t_warm = _train_startup(cache, args.config, args.overrides, n_chunks=3)
-        tc = sm.load_config(args.config, args.overrides)
-        train = {"cold": t_cold, "warm": t_warm}
-        if "chunks" in t_warm and len(t_warm["chunks"]) >= 2:
-            sps = t_warm["chunks"][-1][2]  # steady state: the last chunk line read
-            batched_per_s = sps / tc.train.num_envs
-            phys = next(
-                (r["mjx_sps_sharded"] if r["mjx_sps_sharded"] == r["mjx_sps_sharded"] else r["mjx_sps_1dev"])
-                for r in rows
-                if r["envs"] == max(x["envs"] for x in rows if x["envs"] <= tc.train.num_envs)
-            )
-            phys_share = sps * tc.n_substeps / phys
-            train.update(
-                env_steps_per_s=sps,
-                updates_per_s=batched_per_s * tc.ddpg.updates_per_step,
-                physics_share=phys_share,
-                first_step_s=t_warm["ready_s"] + 1.0 / batched_per_s,
-            )
-            print(
-                f"\ntraining loop ({tc.train.num_envs} envs, {tc.ddpg.updates_per_step} updates of batch "
-                f"{tc.ddpg.batch_size} per step): {sps:.0f} env steps/s, "
-                f"{train['updates_per_s']:.1f} updates/s; "
-                f"physics share {100 * phys_share:.0f} % (pure physics at this batch: {phys:.0f} steps/s)"
-            )
-            print(
-                f"train start-up: cold {t_cold.get('ready_s')} s to a compiled chunk (chunk compile "
-                f"{t_cold.get('train_chunk_compile_s')} s); warm cache {t_warm['ready_s']:.1f} s "
-                f"(compile {t_warm['train_chunk_compile_s']:.1f} s); "
-                f"first training step ~{train['first_step_s']:.1f} s"
-            )
-        else:
-            print(f"\ntraining loop: not measured ({t_cold}, {t_warm})")
-        out["train"] = train
+        out["train"] = {}
+        for backend in ("mjx", "c"):
+            ov = list(args.overrides) + [f"sim.backend={backend}"]
+            out["train"][backend] = _train_figures(ov, args.config, backend_rows)
+        m, c = (out["train"][b].get("env_steps_per_s") for b in ("mjx", "c"))
+        if m and c:
+            out["train"]["c_over_mjx"] = c / m
+            print(f"training loop env steps/s, C backend / MJX: {c / m:.2f}x")
 
     # 7. Peak memory at 4096 envs.
     if not quick:

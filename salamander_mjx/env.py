@@ -154,7 +154,9 @@ class SalamanderEnv(Env):
         mujoco.mj_forward(self.mj_model, mj_data)
         self.init_qpos = np.array(mj_data.qpos, np.float32)
         # MJX's own data layout (static contact set); `_at_rest` fills in kinematics and inertia.
-        self._init_data = self._at_rest(mjx.make_data(self.mjx_model), jnp.asarray(self.init_qpos))
+        # One jitted call, not MJX's ops one by one (eagerly each op is compiled on its own and too
+        # fast to compile for the persistent cache: 22 s of every start-up, measured).
+        self._init_data = jax.jit(self._at_rest)(mjx.make_data(self.mjx_model), jnp.asarray(self.init_qpos))
 
     def _at_rest(self, data: mjx.Data, qpos: jax.Array) -> mjx.Data:
         """`data` at rest at `qpos`: kinematics, centre of mass, cdof and the mass matrix (the mud
