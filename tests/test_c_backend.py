@@ -109,3 +109,16 @@ def test_a_diverging_simulation_comes_back_as_nan_and_is_reset_by_the_env():
     nxt = jax.jit(env.step_batch)(s, a)
     assert list(np.asarray(nxt.info["bad_state"])) == [0.0, 1.0, 0.0]
     assert np.isfinite(np.asarray(nxt.obs)).all() and np.isfinite(np.asarray(nxt.pipeline_state.qpos)).all()
+
+
+def test_the_trainer_runs_unchanged_with_the_c_backend(tmp_path):
+    """The smoke run end to end (pre-training, chunks over the test session's devices, checkpoints,
+    final evaluation) with sim.backend=c."""
+    import json
+
+    res = sm.training.train(sm.load_config("smoke", ["sim.backend=c"]), tmp_path / "run", progress=False,
+                            log=lambda *a: None)
+    assert res is not None and 0.0 <= res["success_rate"] <= 1.0
+    rows = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert rows[-1]["env_steps"] == 96 and rows[-1]["updates"] > 0
+    assert all(r["bad_states"] == 0 for r in rows)
