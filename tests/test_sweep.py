@@ -55,13 +55,9 @@ def chunked_df(small_cfg):
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known, not fixed: since the mud course v2 the mud rows differ by ~1e-7 m (float32 rounding) "
-    "between chunk sizes 2 and 4, also with the mud forces off; the op whose rounding depends on the "
-    "batch size was not found",
-)
 def test_chunking_does_not_change_results_bitwise(chunked_df, grid_df):
+    # Was a strict xfail from the mud course v2 until 2026-12-16: the CPG's 20 x 20 coupling sum
+    # rounded differently with the batch size; summed over the incoming edges it does not.
     np.testing.assert_array_equal(chunked_df["progress"], grid_df["progress"])
 
 
