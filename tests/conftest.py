@@ -89,3 +89,32 @@ def compare_quick(tmp_path_factory, smoke_run):
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
     return out, runs, p
 
+
+
+def _memory_mappings() -> tuple[int, int] | None:
+    """(mappings of this process, the kernel's limit vm.max_map_count), or None off Linux."""
+    try:
+        with open("/proc/self/maps") as f:
+            n = sum(1 for _ in f)
+        with open("/proc/sys/vm/max_map_count") as f:
+            return n, int(f.read())
+    except (OSError, ValueError):
+        return None
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_code():
+    """After a test module, drop every compiled executable once this process holds more than a
+    quarter of the kernel's limit on memory mappings (always, where that cannot be read). Each
+    executable keeps its machine code in mappings of its own, and one pytest process that loaded the
+    whole suite's executables ran into vm.max_map_count (65530): XLA then failed to map the next one
+    ("LLVM compilation error: Cannot allocate memory") and the process died in
+    test_train_cli.py::test_chunk_compiles_once_across_calls (CI, 2026-12-16). Session fixtures keep
+    their functions and reload their code from the persistent cache when next used."""
+    yield
+    m = _memory_mappings()
+    if m is None or m[0] > m[1] // 4:
+        import gc
+
+        jax.clear_caches()
+        gc.collect()
