@@ -131,15 +131,14 @@ class Workload:
         """The full env step (`step_batch`: CPG, servo law, terrain, mud, physics, reward, guards)
         with physics backend `backend` ("mjx" or "c"), from the start line with the Table 1 gait:
         physics substeps/s (n_envs x n_substeps per env step); returns (sps, compile_s)."""
-        import dataclasses
-
         import jax
         import jax.numpy as jnp
 
         import salamander_mjx as sm
+        from salamander_mjx import config as C
 
-        if backend not in self._envs:
-            cfg = dataclasses.replace(self.cfg, sim=dataclasses.replace(self.cfg.sim, backend=backend))
+        if backend not in self._envs:  # validated like a command-line override
+            cfg = C.from_dict(C.apply_overrides(C.to_dict(self.cfg), [f"sim.backend={backend}"]))
             self._envs[backend] = sm.make_env(cfg)
         env = self._envs[backend]
         keys = jax.random.split(jax.random.PRNGKey(0), n_envs)

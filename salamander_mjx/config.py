@@ -285,7 +285,8 @@ def _allowed(meta: dict, ftype) -> str:
     lo, hi = meta.get("lo"), meta.get("hi")
     lb = "(" if meta.get("lo_open") else "["
     rb = ")" if meta.get("hi_open") else "]"
-    return f"a {ftype.__name__} in {lb}{lo}, {hi}{rb}"
+    kind = {"int": "an integer", "float": "a number"}.get(ftype.__name__, f"a {ftype.__name__}")
+    return f"{kind} in {lb}{lo}, {hi}{rb}"
 
 
 def _check_value(name: str, value: Any, ftype, meta: dict) -> Any:

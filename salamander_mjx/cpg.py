@@ -241,8 +241,6 @@ class Unpacked(NamedTuple):
     rho: jax.Array  # []
     nu: jax.Array  # [20] intrinsic frequencies [Hz] after saturation
     R: jax.Array  # [20] target amplitudes after saturation
-    W: jax.Array  # [20, 20] coupling weights, receiver x sender
-    PHI: jax.Array  # [20, 20] phase biases (receiver ahead of sender at lock)
     w_in: jax.Array  # [20, MAX_INCOMING] weight of each incoming edge (INCOMING; 0: unused slot)
     phi_in: jax.Array  # [20, MAX_INCOMING] phase bias of each incoming edge [rad]
 
@@ -280,11 +278,18 @@ def unpack(params: jax.Array, cfg: CPGConfig) -> Unpacked:
     nu = jnp.concatenate([jnp.full(16, nu_body), jnp.full(4, nu_limb)])
     R = jnp.concatenate([jnp.full(16, R_body), jnp.full(4, R_limb)])
     w, phi = p[16:26:2], p[17:26:2]
-    W = jnp.einsum("k,kij->ij", w, jnp.asarray(KIND_MASK))
-    PHI = jnp.einsum("k,kij->ij", phi, jnp.asarray(BIAS_SIGN))
     w_in = w[INCOMING_KIND] * INCOMING_MASK
     phi_in = phi[INCOMING_KIND] * INCOMING_SIGN
-    return Unpacked(eps, rho, nu, R, W, PHI, w_in, phi_in)
+    return Unpacked(eps, rho, nu, R, w_in, phi_in)
+
+
+def coupling_matrices(params) -> tuple[np.ndarray, np.ndarray]:
+    """The coupling of eq. (6) as dense matrices: weights W [20, 20] and phase biases PHI [20, 20]
+    (receiver x sender; 0 where no edge), from a physical parameter vector [26]. The ODE uses the
+    edge lists (`INCOMING`); this form is for reading and for independent reference code."""
+    p = np.asarray(params, np.float64)
+    w, phi = p[16:26:2], p[17:26:2]
+    return np.einsum("k,kij->ij", w, KIND_MASK), np.einsum("k,kij->ij", phi, BIAS_SIGN)
 
 
 def derivative(u: Unpacked, s: CPGState) -> CPGState:

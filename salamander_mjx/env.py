@@ -176,7 +176,8 @@ class SalamanderEnv(Env):
 
     @property
     def backend(self) -> str:
-        return "mjx"
+        """Physics backend (Brax's name for the pipeline): `sim.backend`, "mjx" or "c"."""
+        return self.cfg.sim.backend
 
     @property
     def dt(self) -> float:
@@ -258,7 +259,8 @@ class SalamanderEnv(Env):
         return obs, label
 
     def step(self, state: State, action: jax.Array) -> State:
-        """One control interval: n_substeps of (CPG step, servo targets, mud, mjx.step)."""
+        """One control interval: n_substeps CPG steps, then n_substeps physics substeps (servo
+        targets, terrain, mud, physics step) reading their setpoints (`_integrate`)."""
         state = self._episode_start(state)
         params = cpg.from_action(action)
         u = cpg.unpack(params, self.cfg.cpg)
@@ -293,25 +295,16 @@ class SalamanderEnv(Env):
         u = jax.vmap(lambda p: cpg.unpack(p, self.cfg.cpg))(params)
         env_last = lambda t: jax.tree.map(lambda x: jnp.moveaxis(x, 0, -1), t)  # noqa: E731
         env_first = lambda t: jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), t)  # noqa: E731
-        u_t, dt, gain = env_last(u), self.cfg.sim.sim_dt, self.cfg.cpg.limb_gain
-
-        def cpg_substep(c, _):
-            c = cpg.step(u_t, c, dt, self.cfg.cpg.integrator)
-            return c, (cpg.body_setpoints(u_t, c), cpg.limb_phase(c, gain))
-
-        cs0 = env_last(state.info["cpg"])
-        cs_t, (body, limb) = jax.lax.scan(cpg_substep, cs0, None, length=self.n_substeps)
-        cs = env_first(cs_t)
+        cs_t, (body, limb) = self._cpg_substeps(env_last(u), env_last(state.info["cpg"]), self.n_substeps)
         setpoints = (jnp.moveaxis(body, -1, 1), jnp.moveaxis(limb, -1, 1))  # [n_substeps, num_envs, 6 / 4]
-        tp = state.info["terrain"]
-        v_sub = jax.vmap(self._physics_substep_peak)
-
-        def substep(c, sp):
-            data, peak = c
-            return v_sub(tp, data, peak, *sp), None
-
-        carry = (state.pipeline_state, jnp.zeros((action.shape[0], 2), jnp.float32))
-        (data, peak), _ = jax.lax.scan(substep, carry, setpoints)
+        data, peak = self._physics_substeps(
+            jax.vmap(self._physics_substep_peak),
+            state.info["terrain"],
+            state.pipeline_state,
+            setpoints,
+            jnp.zeros((action.shape[0], 2), jnp.float32),
+        )
+        cs = env_first(cs_t)
         return jax.vmap(self._finish_step)(state, params, data, cs, peak)
 
     def _finish_step(
@@ -399,16 +392,8 @@ class SalamanderEnv(Env):
         qpos = qpos.at[self.idx.root_qpos + 2].set(height)
         return self._at_rest(self._init_data, qpos)
 
-    def substep(self, u: cpg.Unpacked, tp: terrain.TerrainParams, data: mjx.Data, cs: cpg.CPGState):
-        """One physics substep: CPG ODE, PD servo targets, terrain contact properties and mud
-        forces (from the kinematics of the previous substep), then the physics step
-        (`physics_substep`)."""
-        cs = cpg.step(u, cs, self.cfg.sim.sim_dt, self.cfg.cpg.integrator)
-        gain = self.cfg.cpg.limb_gain
-        return self.physics_substep(tp, data, cpg.body_setpoints(u, cs), cpg.limb_phase(cs, gain)), cs
-
     def physics_substep(self, tp: terrain.TerrainParams, data: mjx.Data, body_setpoints, limb_phase):
-        """The substep after the CPG: servo targets from the CPG's body setpoints [6] and limb
+        """One physics substep after the CPG's: servo targets from the CPG's body setpoints [6] and limb
         phases [4] (rad), terrain contact properties and mud forces from `data`, then `mjx.step`
         (sim.backend=mjx) or C MuJoCo's `mj_step` (sim.backend=c, `cphysics`)."""
         ctrl = self.servo_targets_from(body_setpoints, limb_phase, data.qpos)
@@ -420,23 +405,40 @@ class SalamanderEnv(Env):
         return mjx.step(model, data)
 
     def integrate(self, u, tp, data, cs, n: int):
-        """`n` substeps in one `lax.scan`; returns (data, cpg state)."""
+        """`n` substeps; returns (data, cpg state)."""
         return self._integrate(u, tp, data, cs, n)[:2]
 
     def _integrate(self, u, tp, data, cs, n: int):
-        """`integrate`, also returning the peak |qvel| over the substeps (inf if any was NaN)."""
-        (data, cs, peak), _ = jax.lax.scan(
-            lambda c, _: (self._substep_peak(u, tp, *c), None),
-            (data, cs, jnp.zeros(2, jnp.float32)),
-            None,
-            length=n,
+        """`integrate` for one env, also returning the peak |qvel| and girdle speed over the
+        substeps [2] (`_peak`): the CPG's n steps first (it does not depend on the physics), then
+        n physics substeps reading their setpoints. `step_batch` runs the same two scans batched."""
+        cs, setpoints = self._cpg_substeps(u, cs, n)
+        data, peak = self._physics_substeps(
+            self._physics_substep_peak, tp, data, setpoints, jnp.zeros(2, jnp.float32)
         )
         return data, cs, peak
 
-    def _substep_peak(self, u, tp, data, cs, peak):
-        """`substep`, carrying peak [2] (`_peak`)."""
-        data, cs = self.substep(u, tp, data, cs)
-        return data, cs, self._peak(data, peak)
+    def _cpg_substeps(self, u: cpg.Unpacked, cs: cpg.CPGState, n: int):
+        """`n` CPG steps of sim_dt in one scan: the final state and each substep's body setpoints
+        [n, 6, ...] and limb phases [n, 4, ...] (rad). Batch axes, if any, follow the oscillator
+        axis (as `cpg` takes them)."""
+        dt, gain, integrator = self.cfg.sim.sim_dt, self.cfg.cpg.limb_gain, self.cfg.cpg.integrator
+
+        def one(c, _):
+            c = cpg.step(u, c, dt, integrator)
+            return c, (cpg.body_setpoints(u, c), cpg.limb_phase(c, gain))
+
+        return jax.lax.scan(one, cs, None, length=n)
+
+    @staticmethod
+    def _physics_substeps(physics_substep_peak, tp, data, setpoints, peak):
+        """One scan of `physics_substep_peak(tp, data, peak, body_setpoints, limb_phase)` over the
+        leading (substep) axis of `setpoints`; returns (data, peak)."""
+
+        def one(c, sp):
+            return physics_substep_peak(tp, *c, *sp), None
+
+        return jax.lax.scan(one, (data, peak), setpoints)[0]
 
     def _physics_substep_peak(self, tp, data, peak, body_setpoints, limb_phase):
         data = self.physics_substep(tp, data, body_setpoints, limb_phase)

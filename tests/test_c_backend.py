@@ -71,43 +71,47 @@ def test_outcomes_over_128_random_starts_agree_within_sampling_error():
     assert y["mjx"].mean() > 0.1  # the robots walked: the comparison is not of two standing starts
 
 
-def test_grad_through_the_c_backend_is_refused_in_one_line():
+@pytest.fixture(scope="module")
+def c_smoke():
+    """The smoke env with the C backend and its jitted reset, batched step and single-env step,
+    shared by the tests below (an executable with a host callback is not persistently cached, so
+    each compile here is paid at every run)."""
     env = sm.make_env(sm.load_config("smoke", ["sim.backend=c"]))
+    return env, jax.jit(jax.vmap(env.reset)), jax.jit(env.step_batch), jax.jit(env.step)
+
+
+def test_grad_through_the_c_backend_is_refused_in_one_line(c_smoke):
+    env, _, _, step = c_smoke
     s = env.reset(jax.random.PRNGKey(0))
-
-    def progress(action):
-        return env.step(s, action).obs[4]
-
     a = sm.cpg.to_action(sm.cpg.PAPER_GROUND)
     with pytest.raises(cphysics.CBackendGradientError, match="sim.backend=mjx"):
-        jax.grad(progress)(a)
-    assert np.isfinite(float(jax.jit(progress)(a)))  # the forward pass itself works
+        jax.grad(lambda action: step(s, action).obs[4])(a)
+    assert np.isfinite(float(step(s, a).obs[4]))  # the forward pass itself works
 
 
-def test_nested_vmap_and_single_env_step_give_the_batched_result():
-    env = sm.make_env(sm.load_config("smoke", ["sim.backend=c"]))
-    keys = jax.random.split(jax.random.PRNGKey(2), 6)
-    s = jax.jit(jax.vmap(env.reset))(keys)
+def test_nested_vmap_and_single_env_step_give_the_batched_result(c_smoke):
+    env, reset, step_batch, step = c_smoke
+    s = reset(jax.random.split(jax.random.PRNGKey(2), 6))
     a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (6, 26))
-    flat = jax.jit(env.step_batch)(s, a)
+    flat = step_batch(s, a)
     nested = jax.jit(jax.vmap(jax.vmap(env.step)))(
         jax.tree.map(lambda x: x.reshape((2, 3) + x.shape[1:]), s), a.reshape(2, 3, 26)
     )
-    single = jax.jit(env.step)(jax.tree.map(lambda x: x[4], s), a[4])
+    single = step(jax.tree.map(lambda x: x[4], s), a[4])
     q = np.asarray(flat.pipeline_state.qpos)
     np.testing.assert_allclose(np.asarray(nested.pipeline_state.qpos).reshape(6, -1), q, atol=1e-6)
     np.testing.assert_allclose(np.asarray(single.pipeline_state.qpos), q[4], atol=1e-6)
 
 
-def test_a_diverging_simulation_comes_back_as_nan_and_is_reset_by_the_env():
-    env = sm.make_env(sm.load_config("smoke", ["sim.backend=c"]))
-    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 3))
+def test_a_diverging_simulation_comes_back_as_nan_and_is_reset_by_the_env(c_smoke):
+    _, reset, step_batch, _ = c_smoke
+    s = reset(jax.random.split(jax.random.PRNGKey(3), 6))
     # Env 1 starts with an absurd velocity: C MuJoCo flags it (bad qvel / qacc) and we return NaN.
     d = s.pipeline_state
     s = s.replace(pipeline_state=d.replace(qvel=d.qvel.at[1].set(1e12)))
-    a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (3, 26))
-    nxt = jax.jit(env.step_batch)(s, a)
-    assert list(np.asarray(nxt.info["bad_state"])) == [0.0, 1.0, 0.0]
+    a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (6, 26))
+    nxt = step_batch(s, a)
+    assert list(np.asarray(nxt.info["bad_state"])) == [0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
     assert np.isfinite(np.asarray(nxt.obs)).all() and np.isfinite(np.asarray(nxt.pipeline_state.qpos)).all()
 
 

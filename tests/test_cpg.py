@@ -149,7 +149,8 @@ def test_body_setpoints_amplitude_grows_with_eps():
 def _rk4_numpy(params, n, dt):
     """float64 numpy reference of the same ODE (independent of the JAX code path)."""
     u = cpg.unpack(jnp.asarray(params), CFG)
-    nu, R, W, PHI, rho = (np.asarray(x, np.float64) for x in (u.nu, u.R, u.W, u.PHI, u.rho))
+    nu, R, rho = (np.asarray(x, np.float64) for x in (u.nu, u.R, u.rho))
+    W, PHI = cpg.coupling_matrices(params)
     s0 = cpg.initial_state()
     th, r, rd = (np.asarray(x, np.float64) for x in s0)
 
@@ -190,8 +191,7 @@ def _rates(params, seconds=30.0, dt=0.001):
 
 
 def test_bidirectional_biases_are_antisymmetric():
-    u = cpg.unpack(jnp.asarray(cpg.PAPER_MUD), CFG)
-    W, PHI = np.asarray(u.W), np.asarray(u.PHI)
+    W, PHI = cpg.coupling_matrices(cpg.PAPER_MUD)
     both = (W > 0) & (W.T > 0)
     assert both.sum() == 2 * (14 + 8 + 4)  # body chain, contralateral, within-limb pairs
     for kind in (cpg.CONTRA, cpg.WITHIN_LIMB):  # one Table 1 bias: +phi one way, -phi back
