@@ -1,0 +1,39 @@
+"""`python -m experiments.physics_audit`: bad variants are refused before anything runs; a tiny
+audit writes one row per (variant, gait) with the outcome fractions summing to 1."""
+
+import json
+
+import pytest
+
+from experiments import physics_audit
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--variants", "mjx:euler"], "'mjx:euler' is not BACKEND:INTEGRATOR:ITERATIONS"),
+        (["--variants", "gpu:euler:2"], "sim.backend='gpu'"),
+        (["--variants", "mjx:rk4:2"], "sim.integrator='rk4'"),
+        (["--variants", "mjx:euler:0"], "sim.iterations"),
+        (["--episodes", "0"], "--episodes is 0"),
+    ],
+)
+def test_bad_input_is_refused_naming_it(argv, needle, capsys, tmp_path):
+    out = tmp_path / "audit.json"
+    assert physics_audit.main([*argv, "--out", str(out)]) == 2
+    assert needle in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_tiny_audit_writes_a_row_per_variant_and_gait(capsys, tmp_path):
+    out = tmp_path / "audit.json"
+    argv = ["--variants", "c:euler:2", "--episodes", "2", "--out", str(out),
+            "sim.ctrl_dt=0.02", "task.episode_length_s=0.1"]
+    assert physics_audit.main(argv) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["backend"], r["integrator"], r["iterations"], r["policy"]) for r in rows] == [
+        ("c", "euler", 2, "best_switch"), ("c", "euler", 2, "paper_ground")]
+    for r in rows:
+        assert r["episodes"] == 2 and abs(sum(r["outcome"].values()) - 1.0) < 1e-6
+        assert r["outcome"]["time_limit"] == 1.0  # 0.1 s: nobody reaches the target or leaves
+    assert "| c | euler | 2 | best_switch |" in capsys.readouterr().out
