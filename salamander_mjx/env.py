@@ -157,6 +157,12 @@ class SalamanderEnv(Env):
         # One jitted call, not MJX's ops one by one (eagerly each op is compiled on its own and too
         # fast to compile for the persistent cache: 22 s of every start-up, measured).
         self._init_data = jax.jit(self._at_rest)(mjx.make_data(self.mjx_model), jnp.asarray(self.init_qpos))
+        # Trace-time caches: JAX traces (and vmaps) a jitted function once per argument shapes and
+        # reuses it in every later trace that calls it, so the start state and the physics substep,
+        # which each appear in many traced functions (step, bad-state reset, rollouts, training
+        # chunks), are traced once per env. XLA inlines the calls: the compiled code is the same.
+        self._reset_traced = jax.jit(self._reset)
+        self._physics_substep_traced = jax.jit(self._physics_substep_peak)
 
     def _at_rest(self, data: mjx.Data, qpos: jax.Array) -> mjx.Data:
         """`data` at rest at `qpos`: kinematics, centre of mass, cdof and the mass matrix (the mud
@@ -201,6 +207,9 @@ class SalamanderEnv(Env):
           terrain_params: this env's terrain (default: from the config).
         """
         tp = self.terrain_default if terrain_params is None else terrain_params
+        return self._reset_traced(rng, tp)
+
+    def _reset(self, rng: jax.Array, tp: terrain.TerrainParams) -> State:
         k_next, k_phase = jax.random.split(rng)
         cs = cpg.initial_state()
         t = self.cfg.task
@@ -287,9 +296,8 @@ class SalamanderEnv(Env):
         one scan with the env axis last (`cpg` takes batch axes after the oscillator axis: each op
         is then a contiguous vector over the envs), giving each substep's body setpoints and limb
         phases; then one scan over substeps of the batched physics substep (servo law, terrain,
-        mud, physics) reads them. The same computation as `vmap(step)` (tests/test_env.py);
-        tracing a scan of the batched substep rather than a vmap of the scan also takes 2.85 s
-        instead of 3.65 s (docs/performance.md)."""
+        mud, physics) reads them. The same computation as `vmap(step)` (tests/test_env.py), and
+        the same traced physics substep (traced once per env, `__init__`)."""
         state = jax.vmap(self._episode_start)(state)
         params = jax.vmap(cpg.from_action)(action)
         u = jax.vmap(lambda p: cpg.unpack(p, self.cfg.cpg))(params)
@@ -298,7 +306,7 @@ class SalamanderEnv(Env):
         cs_t, (body, limb) = self._cpg_substeps(env_last(u), env_last(state.info["cpg"]), self.n_substeps)
         setpoints = (jnp.moveaxis(body, -1, 1), jnp.moveaxis(limb, -1, 1))  # [n_substeps, num_envs, 6 / 4]
         data, peak = self._physics_substeps(
-            jax.vmap(self._physics_substep_peak),
+            jax.vmap(self._physics_substep_traced),
             state.info["terrain"],
             state.pipeline_state,
             setpoints,
@@ -414,7 +422,7 @@ class SalamanderEnv(Env):
         n physics substeps reading their setpoints. `step_batch` runs the same two scans batched."""
         cs, setpoints = self._cpg_substeps(u, cs, n)
         data, peak = self._physics_substeps(
-            self._physics_substep_peak, tp, data, setpoints, jnp.zeros(2, jnp.float32)
+            self._physics_substep_traced, tp, data, setpoints, jnp.zeros(2, jnp.float32)
         )
         return data, cs, peak
 

@@ -74,6 +74,38 @@ def test_step_traced_once_reset_and_step_avals_equal(small_env, batched_reset):
     assert avals(s0) == avals(s1)
 
 
+def test_start_state_and_physics_substep_are_traced_once_per_env(small_cfg):
+    """Every function that steps or resets an env reuses one trace of its start state and of its
+    physics substep (jitted inside the env), so a second rollout or training chunk in a process
+    does not trace MJX again."""
+    env = sm.make_env(small_cfg)
+    calls = {"start": 0, "substep": 0}
+    start_pose, physics_substep = env._start_pose, env.physics_substep
+
+    def counted(name, fn):
+        def wrapped(*args):
+            calls[name] += 1
+            return fn(*args)
+
+        return wrapped
+
+    env._start_pose, env.physics_substep = counted("start", start_pose), counted("substep", physics_substep)
+    s = jax.eval_shape(jax.vmap(env.reset), jax.random.split(jax.random.PRNGKey(0), N))
+    a = jax.ShapeDtypeStruct((N, sm.cpg.N_PARAMS), jnp.float32)
+
+    def three_steps(s, a):
+        return jax.lax.scan(lambda c, _: (env.step_batch(c, a), c.reward), s, None, length=3)
+
+    for f, args in [
+        (jax.vmap(env.step), (s, a)),
+        (env.step_batch, (s, a)),
+        (three_steps, (s, a)),
+        (jax.vmap(env.reset_done), (s,)),
+    ]:
+        jax.jit(f).trace(*args)
+    assert calls == {"start": 1, "substep": 1}
+
+
 def test_env_reward_is_its_configured_task_reward(small_env, batched_step, batched_reset):
     s = _reset(small_env, batched_reset)
     for _ in range(10):
