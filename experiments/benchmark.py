@@ -6,8 +6,9 @@ Prints a table and writes JSON (default results/benchmark.json). Everything is m
 run on this machine: batched MJX `step` (jit(scan(vmap))) at several batch sizes against
 `mujoco.rollout` with one and two threads on the same MjModel and the same open-loop controls; the
 full env step against bare physics with the same substeps; solver levers; CPU-device sharding;
-compile times (cold and with the persistent cache warm, in fresh processes); peak memory at 4096
-envs. `--quick` runs small sizes only (a few minutes).
+tracing times (the first and a later function stepping one env); compile times (cold and with the
+persistent cache warm, in fresh processes); peak memory at 4096 envs. `--quick` runs small sizes
+only (a few minutes).
 """
 
 from __future__ import annotations
@@ -218,6 +219,30 @@ _MEMORY_SCRIPT = textwrap.dedent("""
     sps, _ = w.mjx_sps(4096)
     print(json.dumps({"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "sps": sps}))
 """)
+
+
+def trace_times(cfg, n_envs: int) -> dict:
+    """Seconds to trace (not compile) three functions of one new env, in this order: jit(step_batch),
+    a 3-step rollout scan of step_batch, jit(vmap(step)). The env jits its start state and physics
+    substep, so only the first traces MJX (`SalamanderEnv.__init__`)."""
+    import jax
+    import jax.numpy as jnp
+
+    import salamander_mjx as sm
+
+    env = sm.make_env(cfg)
+    s = jax.eval_shape(jax.vmap(env.reset), jax.random.split(jax.random.PRNGKey(0), n_envs))
+    a = jax.ShapeDtypeStruct((n_envs, sm.cpg.N_PARAMS), jnp.float32)
+
+    def rollout(s, a):
+        return jax.lax.scan(lambda c, _: (env.step_batch(c, a), c.reward), s, None, length=3)
+
+    out = {}
+    for name, fn in (("first_s", env.step_batch), ("second_s", rollout), ("vmap_s", jax.vmap(env.step))):
+        t0 = time.perf_counter()
+        jax.jit(fn).trace(s, a)
+        out[name] = time.perf_counter() - t0
+    return out
 
 
 def _subprocess_json(script, *args, timeout=900):
@@ -479,6 +504,14 @@ def main(argv=None) -> int:
         lever_rows.append(dict(lever=name, mjx_sps=sps, c2_sps=c2, ratio=sps / c2, speedup=sps / base))
         print(f"{name:<24}{sps:>10.0f}{c2:>10.0f}{sps / c2:>8.3f}{sps / base:>12.2f}x", flush=True)
     out["levers"] = lever_rows
+
+    # 4. Tracing: the first function that steps a new env traces MJX; later ones reuse that trace.
+    out["trace"] = trace_times(cfg, 64)
+    t = out["trace"]
+    print(
+        f"\ntracing (64 envs, a new env): jit(step_batch) {t['first_s']:.2f} s, then a 3-step "
+        f"rollout scan of the same env {t['second_s']:.2f} s, a vmap of its per-env step {t['vmap_s']:.2f} s"
+    )
 
     # 5. Compile time, cold and warm persistent cache, in fresh processes.
     with tempfile.TemporaryDirectory() as cache:

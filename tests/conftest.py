@@ -75,22 +75,6 @@ def smoke_run(tmp_path_factory):
     return run
 
 
-@pytest.fixture(scope="session")
-def compare_quick(tmp_path_factory, smoke_run):
-    """`python -m experiments.compare --quick` once per session (one CPU device): DDPG seed 0 is the
-    smoke run (reused, as a finished seed is); Brax's SAC and PPO (test_brax) and the gradient
-    method are trained by it. Returns (out, runs, completed process); read-only for the tests."""
-    import shutil
-
-    root = tmp_path_factory.mktemp("compare")
-    out, runs = root / "docs", root / "runs"
-    shutil.copytree(smoke_run, runs / "ddpg" / "seed-0")
-    p = run_command("experiments.compare", "--quick", "--out", out, "--runs", runs, timeout=1800)
-    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
-    return out, runs, p
-
-
-
 def _memory_mappings() -> tuple[int, int] | None:
     """(mappings of this process, the kernel's limit vm.max_map_count), or None off Linux."""
     try:

@@ -1,6 +1,6 @@
-"""Brax's own training stack on the registered env: its wrappers, PPO and SAC, unchanged."""
+"""Brax's own training stack on the registered env: its wrappers and the agents' settings (PPO and
+SAC train on it in tests/test_compare.py, whose `compare --quick` run trains them)."""
 
-import json
 
 import jax
 import jax.numpy as jnp
@@ -37,27 +37,6 @@ def test_brax_auto_reset_restarts_the_episode_as_reset_does(tiny_cfg):
         np.testing.assert_allclose(first[t + 3][1], first[t][1], atol=1e-6)
         np.testing.assert_allclose(first[t + 3][2], first[t][2], atol=1e-5)
     assert int(np.asarray(s.info["episode_step"])[0]) == 3  # the env's own count, restarted
-
-
-@pytest.mark.parametrize("agent", ["ppo", "sac"])
-def test_brax_agent_trains_on_the_registered_env(agent, compare_quick):
-    """Brax's own PPO and SAC trainers, unchanged, on `envs.get_environment("salamander")` for the
-    smoke config's budget (run by experiments.compare --quick, the session's `compare_quick`): the
-    run finishes with finite parameters, its checkpoints hold the env steps of the budget, and the
-    policy `brax_agents.policy` reads back from the last checkpoint acts as Brax's own final policy
-    (on probe observations whose actions differ, so a policy ignoring its input would not pass)."""
-    from salamander_mjx import brax_agents
-
-    _, runs, _ = compare_quick
-    run = runs / agent / "seed-0"
-    done = json.loads((run / "done.json").read_text())
-    assert done["params_finite"], done
-    acts = np.asarray(done["probe_actions"])
-    assert acts.shape == (8, sm.cpg.N_PARAMS) and np.abs(acts).max() <= 1.0
-    assert acts.std(axis=0).max() > 1e-4 and done["checkpoint_policy_max_diff"] < 1e-6, done
-    steps = [s for s, _ in brax_agents.checkpoints(run)]
-    assert steps[-1] >= sm.load_config("smoke").train.total_env_steps and steps == sorted(set(steps))
-    assert [p["env_steps"] for p in done["progress"]][1:] == steps  # a checkpoint at each curve point
 
 
 def test_brax_agents_settings_match_the_ddpg_budget():

@@ -47,6 +47,7 @@ def test_one_substep_matches_mjx_from_states_along_a_trajectory():
     assert checked == 6 * n
 
 
+@pytest.mark.slow  # 128 episodes per backend; default run: per-step parity
 def test_outcomes_over_128_random_starts_agree_within_sampling_error():
     """A short rollout on a course whose mud starts 0.25 m ahead: progress and the share of envs
     past 0.45 m after 2 s from 128 random starts, both backends at the default solver."""

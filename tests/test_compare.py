@@ -4,8 +4,11 @@ saved stages on a re-run, and bad input refused before anything trains."""
 import json
 
 import numpy as np
+import pytest
 
+import salamander_mjx as sm
 from tests.conftest import run_command
+
 LABELS = (
     "DDPG (ours)",
     "SAC (Brax)",
@@ -15,6 +18,21 @@ LABELS = (
     "PAPER_GROUND",
     "Table 1 switch",
 )
+
+
+@pytest.fixture(scope="module")
+def compare_quick(tmp_path_factory, smoke_run):
+    """`python -m experiments.compare --quick` once (one CPU device): DDPG seed 0 is the smoke run
+    (reused, as a finished seed is); Brax's SAC and PPO (test_brax_agent_trains_on_the_registered_env)
+    and the gradient method are trained by it. Returns (out, runs, completed process); read-only."""
+    import shutil
+
+    root = tmp_path_factory.mktemp("compare")
+    out, runs = root / "docs", root / "runs"
+    shutil.copytree(smoke_run, runs / "ddpg" / "seed-0")
+    p = run_command("experiments.compare", "--quick", "--out", out, "--runs", runs, timeout=1800)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
+    return out, runs, p
 
 
 def _compare(*args):
@@ -73,3 +91,24 @@ def test_bad_input_is_refused_naming_it(tmp_path):
     (run / "settings.json").write_text(json.dumps({"agent": "sac", "seed": 0, "brax": {"num_envs": 999}}))
     p = _compare("--quick", "--out", str(tmp_path), "--runs", str(tmp_path / "runs"))
     assert p.returncode != 0 and "num_envs=999" in p.stderr, p.stderr[-500:]
+
+
+@pytest.mark.parametrize("agent", ["ppo", "sac"])
+def test_brax_agent_trains_on_the_registered_env(agent, compare_quick):
+    """Brax's own PPO and SAC trainers, unchanged, on `envs.get_environment("salamander")` for the
+    smoke config's budget (run by experiments.compare --quick, `compare_quick`): the
+    run finishes with finite parameters, its checkpoints hold the env steps of the budget, and the
+    policy `brax_agents.policy` reads back from the last checkpoint acts as Brax's own final policy
+    (on probe observations whose actions differ, so a policy ignoring its input would not pass)."""
+    from salamander_mjx import brax_agents
+
+    _, runs, _ = compare_quick
+    run = runs / agent / "seed-0"
+    done = json.loads((run / "done.json").read_text())
+    assert done["params_finite"], done
+    acts = np.asarray(done["probe_actions"])
+    assert acts.shape == (8, sm.cpg.N_PARAMS) and np.abs(acts).max() <= 1.0
+    assert acts.std(axis=0).max() > 1e-4 and done["checkpoint_policy_max_diff"] < 1e-6, done
+    steps = [s for s, _ in brax_agents.checkpoints(run)]
+    assert steps[-1] >= sm.load_config("smoke").train.total_env_steps and steps == sorted(set(steps))
+    assert [p["env_steps"] for p in done["progress"]][1:] == steps  # a checkpoint at each curve point

@@ -41,6 +41,7 @@ def test_tiny_search_writes_results(tmp_path):
     assert (tmp_path / "mud_gait_search.png").stat().st_size > 1000
 
 
+@pytest.mark.slow  # a second search run; default run: tiny search
 def test_centre_drive_moves_the_search_and_is_checked(tmp_path):
     p = _search(
         "--centre-drive",
@@ -67,6 +68,7 @@ def test_centre_drive_moves_the_search_and_is_checked(tmp_path):
     assert bad.returncode == 2 and "--centre-drive=99" in bad.stderr and "allowed" in bad.stderr
 
 
+@pytest.mark.slow  # 52 directions; default run: tiny search, drives mode
 def test_sensitivity_mode_writes_52_directions(tmp_path):
     p = _search("--sensitivity", "0.3", "--repeats", "1", "--out", str(tmp_path), *TINY)
     assert p.returncode == 0, p.stderr[-3000:]

@@ -86,6 +86,7 @@ def test_sigkill_then_resume_is_bitwise_identical(golden, tmp_path):
     assert rows == list(range(1, 7))  # no duplicated or missing log rows
 
 
+@pytest.mark.slow  # 3 two-device runs; default run: 1-device resume, test_sharding
 def test_two_devices_sigkill_then_resume_is_bitwise_identical(tmp_path):
     """The same on 2 CPU devices: env batch sharded, minibatch split over the devices (data-parallel
     updates), so training is deterministic and resumable in its normal multi-device setting."""
