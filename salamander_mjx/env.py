@@ -23,7 +23,7 @@ time limit) set `done`; `reset_done` restarts finished envs (the trainer's auto-
 rollouts that record whole episodes simply keep stepping and read the outcome of the first end.
 The time limit is reported as `info["time_limit"]` (truncation, not termination).
 
-Brax's training wrappers work unchanged on it (`brax.training.agents.ppo` / `sac`, tests/test_brax.py):
+Brax's training wrappers work unchanged on it (`brax.training.agents.ppo` / `sac`, tests/test_compare.py):
 the env's own bookkeeping uses info keys that Brax does not (`episode_step`, `time_limit`, not
 Brax's `steps` and `truncation`), the previous girdle position is read from the observation, and
 the physics time tells a fresh episode: a step that starts from `pipeline_state.time == 0` (after
