@@ -1,7 +1,6 @@
 """Brax's own training stack on the registered env: its wrappers and the agents' settings (PPO and
 SAC train on it in tests/test_compare.py, whose `compare --quick` run trains them)."""
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
