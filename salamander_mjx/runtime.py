@@ -29,3 +29,88 @@ def setup_jax(cache_dir: str | None = None) -> None:
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    census = os.environ.get("SALAMANDER_COMPILE_CENSUS")
+    if census:  # the test suite's compile census (tests/conftest.py) counts this process too
+        record_compiles_at_exit(census, os.environ.get("SALAMANDER_COMPILE_CENSUS_TAG", "-"))
+
+
+# JAX's monitoring events (jax/_src/dispatch.py, compiler.py, compilation_cache.py, jax 0.9.2).
+_TRACE = "/jax/core/compile/jaxpr_trace_duration"
+_LOWER = "/jax/core/compile/jaxpr_to_mlir_module_duration"
+_BACKEND = "/jax/core/compile/backend_compile_duration"  # XLA compile, or a persistent-cache load
+_HIT = "/jax/compilation_cache/cache_hits"
+_MISS = "/jax/compilation_cache/cache_misses"  # a compiled program written to the persistent cache
+CENSUS_FIELDS = ("compiles", "compile_s", "big", "cache_hits", "cache_writes", "load_s", "trace_s", "lower_s")
+BIG_PROGRAM_S = 5.0  # a compile at least this long is counted as a "big" program (an MJX step is ~30 s)
+
+
+class CompileCensus:
+    """Counts XLA programs compiled in this process, from JAX's monitoring events, by a tag (the tests
+    use the test file): per tag `compiles` (programs XLA compiled), `compile_s` (their seconds),
+    `big` (compiles >= BIG_PROGRAM_S), `cache_hits` / `load_s` (programs loaded from the persistent
+    cache, and the seconds that took), `cache_writes` (compiled programs written to it), `trace_s`
+    and `lower_s` (seconds tracing jaxprs and lowering them to MLIR).
+
+    A persistent-cache hit and its load are one backend-compile event preceded by a cache-hit event;
+    every other backend-compile event is a real XLA compile."""
+
+    def __init__(self, tag: str = "-"):
+        self.tag = tag
+        self.counts: dict[str, dict[str, float]] = {}
+        self._hit_pending = False
+        self._installed = False
+
+    def row(self, tag: str | None = None) -> dict[str, float]:
+        return self.counts.setdefault(tag or self.tag, dict.fromkeys(CENSUS_FIELDS, 0))
+
+    def _event(self, event: str, **_kw) -> None:
+        if event == _HIT:
+            self._hit_pending = True
+            self.row()["cache_hits"] += 1
+        elif event == _MISS:
+            self.row()["cache_writes"] += 1
+
+    def _duration(self, event: str, secs: float, **_kw) -> None:
+        r = self.row()
+        if event == _BACKEND:
+            if self._hit_pending:
+                r["load_s"] += secs
+                self._hit_pending = False
+            else:
+                r["compiles"] += 1
+                r["compile_s"] += secs
+                r["big"] += secs >= BIG_PROGRAM_S
+        elif event == _TRACE:
+            r["trace_s"] += secs
+        elif event == _LOWER:
+            r["lower_s"] += secs
+
+    def install(self) -> "CompileCensus":
+        """Register the listeners with jax.monitoring (once)."""
+        if not self._installed:
+            from jax import monitoring
+
+            monitoring.register_event_listener(self._event)
+            monitoring.register_event_duration_secs_listener(self._duration)
+            self._installed = True
+        return self
+
+
+def record_compiles_at_exit(path: str, tag: str) -> CompileCensus:
+    """Count this process's compiles (CompileCensus) and append them as one JSON line
+    {"tag", "pid", **counts} to `path` when the process exits normally (a SIGKILL or os._exit
+    records nothing). The test suite's compile census sets SALAMANDER_COMPILE_CENSUS and
+    SALAMANDER_COMPILE_CENSUS_TAG for the commands it runs; setup_jax reads them."""
+    import atexit
+    import json
+
+    census = CompileCensus(tag).install()
+
+    def _write():
+        rows = [{"tag": t, "pid": os.getpid(), **c} for t, c in census.counts.items() if any(c.values())]
+        if rows:
+            with open(path, "a") as f:
+                f.write("".join(json.dumps(r) + "\n" for r in rows))
+
+    atexit.register(_write)
+    return census

@@ -1,5 +1,6 @@
 """Test settings: CPU, persistent compilation cache, shared small envs (compiled once)."""
 
+import json
 import os
 import pathlib
 import subprocess
@@ -19,6 +20,7 @@ jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 import salamander_mjx as sm  # noqa: E402
+from salamander_mjx.runtime import CENSUS_FIELDS, CompileCensus  # noqa: E402
 
 SMALL = [
     "sim.ctrl_dt=0.02",
@@ -102,3 +104,87 @@ def _release_compiled_code():
 
         jax.clear_caches()
         gc.collect()
+
+
+# ---- compile census: XLA programs per test file, printed at the end of the run like --durations ----
+# In-process compiles are counted by JAX's monitoring events (salamander_mjx.runtime.CompileCensus);
+# the commands and notebook kernels the tests start count their own (runtime.setup_jax reads
+# SALAMANDER_COMPILE_CENSUS) and append a JSON line to a file the controller reads at the end.
+# Under xdist each worker sends its table to the controller (workeroutput).
+_CENSUS = CompileCensus("(collection)").install()
+
+
+def pytest_configure(config):
+    if not hasattr(config, "workerinput"):  # the controller (or a run without xdist) owns the file
+        import tempfile
+
+        fd, path = tempfile.mkstemp(prefix="salamander-census-", suffix=".jsonl")
+        os.close(fd)
+        os.environ["SALAMANDER_COMPILE_CENSUS"] = path  # inherited by xdist workers and commands
+        config._census_file = path
+    config._census_workers = []
+
+
+def pytest_runtest_setup(item):
+    _CENSUS.tag = item.nodeid.split("::")[0]
+    os.environ["SALAMANDER_COMPILE_CENSUS_TAG"] = _CENSUS.tag
+
+
+def pytest_sessionfinish(session):
+    if hasattr(session.config, "workeroutput"):
+        session.config.workeroutput["compile_census"] = json.dumps(_CENSUS.counts)
+
+
+def pytest_testnodedown(node, error):
+    out = getattr(node, "workeroutput", None) or {}
+    if "compile_census" in out:
+        node.config._census_workers.append(json.loads(out["compile_census"]))
+
+
+def _census_table(config) -> dict[str, dict[str, float]]:
+    table: dict[str, dict[str, float]] = {}
+
+    def add(tag, counts, sub):
+        row = table.setdefault(tag, dict.fromkeys((*CENSUS_FIELDS, "procs"), 0))
+        for k in CENSUS_FIELDS:
+            row[k] += counts.get(k, 0)
+        row["procs"] += sub
+
+    for counts in [_CENSUS.counts, *config._census_workers]:
+        for tag, c in counts.items():
+            add(tag, c, 0)
+    path = getattr(config, "_census_file", None)
+    if path and os.path.exists(path):
+        with open(path) as f:
+            for line in f:
+                r = json.loads(line)
+                add(r["tag"], r, 1)
+        os.unlink(path)
+    return {t: r for t, r in table.items() if any(r.values())}
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    if hasattr(config, "workerinput"):
+        return
+    table = _census_table(config)
+    if not table:
+        return
+    tr = terminalreporter
+    tr.write_sep("=", "compile census (XLA programs per test file, in-process + commands/kernels)")
+    head = f"{'file':<34}{'programs':>9}{'>=5s':>6}{'compile_s':>10}{'hits':>6}{'load_s':>7}"
+    head += f"{'trace_s':>8}{'lower_s':>8}{'procs':>6}"
+    tr.write_line(head)
+    tot = dict.fromkeys((*CENSUS_FIELDS, "procs"), 0)
+    for tag, r in sorted(table.items(), key=lambda kv: -kv[1]["compile_s"]):
+        for k in tot:
+            tot[k] += r[k]
+        tr.write_line(_census_line(tag, r))
+    tr.write_line(_census_line("total", tot))
+
+
+def _census_line(tag, r):
+    return (
+        f"{tag[-34:]:<34}{int(r['compiles']):>9}{int(r['big']):>6}{r['compile_s']:>10.1f}"
+        f"{int(r['cache_hits']):>6}{r['load_s']:>7.1f}{r['trace_s']:>8.1f}{r['lower_s']:>8.1f}"
+        f"{int(r['procs']):>6}"
+    )
