@@ -8,13 +8,17 @@ Public API (used by notebooks, experiments and tests):
   cpg (PARAM_NAMES, PAPER_GROUND, PAPER_MUD, to_action, from_action, simulate), terrain
 """
 
-from salamander_mjx import config, cpg, policy, terrain
-from salamander_mjx.config import Config, ConfigError, load_config
-from salamander_mjx.env import SalamanderEnv
-from salamander_mjx.evaluation import evaluate
-from salamander_mjx.policy import Policy
-from salamander_mjx.rollout import open_loop
-from salamander_mjx.sweeps import sweep
+from salamander_mjx._mjx_import import import_mjx
+
+import_mjx()  # before anything imports MJX (or Brax, which does): drops only its absent-Warp notice
+
+from salamander_mjx import config, cpg, policy, terrain  # noqa: E402
+from salamander_mjx.config import Config, ConfigError, load_config  # noqa: E402
+from salamander_mjx.env import SalamanderEnv  # noqa: E402
+from salamander_mjx.evaluation import evaluate  # noqa: E402
+from salamander_mjx.policy import Policy  # noqa: E402
+from salamander_mjx.rollout import open_loop  # noqa: E402
+from salamander_mjx.sweeps import sweep  # noqa: E402
 from salamander_mjx import training  # noqa: E402  (after the modules it imports lazily)
 
 __all__ = [

@@ -143,3 +143,25 @@ def test_removed_options_are_refused_by_name(key):
     (docs/learning.md keeps their measurements)."""
     with pytest.raises(ConfigError, match=f"unknown config key {key.split('.')[0]}.'{key.split('.')[1]}'"):
         sm.load_config("default", [f"{key}=1"])
+
+
+def test_launch_prints_no_absent_warp_notice_but_keeps_other_lines():
+    """A process that imports the package (and so MJX and Brax) prints nothing about the optional
+    Warp backend when it is simply not installed; any other line printed then still comes through."""
+    from salamander_mjx import _mjx_import
+
+    p = subprocess.run(
+        [sys.executable, "-c", "import salamander_mjx, brax, mujoco.mjx; print('ready')"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout == "ready\n" and "warp" not in p.stderr.lower(), (p.stdout, p.stderr[-2000:])
+    text = (
+        "Failed to import warp: No module named 'warp'\n"
+        "Failed to import mujoco_warp: No module named 'warp'\n"
+        "Failed to import warp: CUDA driver version is insufficient\n"
+        "something else\n"
+    )
+    assert _mjx_import.without_absent_warp_notice(text) == (
+        "Failed to import warp: CUDA driver version is insufficient\nsomething else\n"
+    )
