@@ -42,6 +42,7 @@ _HIT = "/jax/compilation_cache/cache_hits"
 _MISS = "/jax/compilation_cache/cache_misses"  # a compiled program written to the persistent cache
 CENSUS_FIELDS = ("compiles", "compile_s", "big", "cache_hits", "cache_writes", "load_s", "trace_s", "lower_s")
 BIG_PROGRAM_S = 5.0  # a compile at least this long is counted as a "big" program (an MJX step is ~30 s)
+_installed: "CompileCensus | None" = None  # the census counting this process, if any
 
 
 class CompileCensus:
@@ -87,12 +88,14 @@ class CompileCensus:
 
     def install(self) -> "CompileCensus":
         """Register the listeners with jax.monitoring (once)."""
+        global _installed
         if not self._installed:
             from jax import monitoring
 
             monitoring.register_event_listener(self._event)
             monitoring.register_event_duration_secs_listener(self._duration)
             self._installed = True
+            _installed = _installed or self
         return self
 
 
@@ -104,6 +107,8 @@ def record_compiles_at_exit(path: str, tag: str) -> CompileCensus:
     import atexit
     import json
 
+    if _installed is not None:  # already counted (a command's main() called inside the test process)
+        return _installed
     census = CompileCensus(tag).install()
 
     def _write():

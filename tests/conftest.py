@@ -66,14 +66,56 @@ def run_command(module: str, *args, timeout: int = 600) -> subprocess.CompletedP
     )
 
 
+@pytest.fixture
+def cli(monkeypatch, capsys):
+    """cli("experiments.train", *args): a command's `main([...])` called in this process, as a
+    `subprocess.CompletedProcess` (returncode, stdout, stderr) like `run_command`'s. For the checks
+    that a command refuses bad arguments or config before it computes anything: no new process
+    pays imports, tracing and compiling to print one line. A SystemExit is its exit status (a
+    message as its code is printed to stderr with status 1, as Python does). One CPU device, as in
+    `run_command` (the command's set_cpu_devices then leaves XLA_FLAGS alone)."""
+    import importlib
+
+    monkeypatch.setenv("SALAMANDER_CPU_DEVICES", "1")
+
+    def call(module: str, *args) -> subprocess.CompletedProcess:
+        argv = [str(a) for a in args]
+        capsys.readouterr()  # drop what was printed before
+        try:
+            code = importlib.import_module(module).main(argv)
+        except SystemExit as e:
+            code = e.code
+            if isinstance(code, str):
+                print(code, file=sys.stderr)
+                code = 1
+        out = capsys.readouterr()
+        return subprocess.CompletedProcess([module, *argv], 0 if code is None else code, out.out, out.err)
+
+    return call
+
+
 @pytest.fixture(scope="session")
 def smoke_run(tmp_path_factory):
     """`python -m experiments.train --config smoke` (seed 0, one CPU device) in a fresh process, once
-    per session: the finished run directory, shared read-only by the command tests (test_train_cli,
-    test_reproduce); a test that changes a run copies it first."""
-    run = tmp_path_factory.mktemp("smoke_run") / "run"
-    p = run_command("experiments.train", "--config", "smoke", "--out", run)
-    assert p.returncode == 0, p.stderr[-3000:]
+    per test session, shared by the xdist workers: the first worker that needs it trains it under a
+    file lock in the session's common base temp; the others wait on the lock and reuse it (or report
+    the same failure). The finished run directory is read-only for the command tests
+    (test_train_cli, test_reproduce, test_compare); a test that changes a run copies it first."""
+    import fcntl
+
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # <session temp>/popen-gwN -> shared by every worker of this session
+    root = base / "smoke_run"
+    root.mkdir(exist_ok=True)
+    run, failed = root / "run", root / "failed.txt"
+    with open(root / "lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes (or the process dies)
+        if not (run / "eval.json").is_file() and not failed.is_file():
+            p = run_command("experiments.train", "--config", "smoke", "--out", run)
+            if p.returncode != 0:
+                failed.write_text(f"exit {p.returncode}\n{p.stderr[-3000:]}")
+    assert not failed.is_file(), failed.read_text()
     return run
 
 

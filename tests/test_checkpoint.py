@@ -57,3 +57,34 @@ def test_leaves_are_stored_and_read_by_name(tmp_path):
     assert "buf/data" in names
     got = checkpoint.read_leaves(p, ["buf/data", "no/such/leaf"])
     assert set(got) == {"buf/data"} and got["buf/data"].shape == (4, 2)
+
+
+def test_stages_reuse_a_finished_stage_only_for_the_same_inputs(tmp_path):
+    """rundir.Stages (experiments.reproduce and compare save every stage with it): a stage is computed
+    once and read back on a re-run with the same inputs, in its JSON form; other inputs compute it
+    again; an exception saves nothing."""
+    from salamander_mjx import rundir
+
+    calls = []
+
+    def stage(v):
+        def fn():
+            calls.append(v)
+            return {"rows": (v, 2.5)}
+
+        return fn
+
+    a = rundir.Stages(tmp_path, {"config": {"seed": 0}, "episodes": 4})
+    assert a.get("course", stage(1)) == {"rows": [1, 2.5]}
+    again = rundir.Stages(tmp_path, {"episodes": 4, "config": {"seed": 0}})  # same inputs, other order
+    assert again.get("course", stage(2)) == {"rows": [1, 2.5]} and calls == [1]
+    assert again.timings["course"] == a.timings["course"]
+    other = rundir.Stages(tmp_path, {"config": {"seed": 1}, "episodes": 4})
+    assert other.get("course", stage(3)) == {"rows": [3, 2.5]} and calls == [1, 3]
+
+    def boom():
+        raise RuntimeError("interrupted")
+
+    with pytest.raises(RuntimeError):
+        other.get("heldout", boom)
+    assert not (tmp_path / "stages" / "heldout.json").exists()

@@ -39,7 +39,12 @@ def _compare(*args):
     return run_command("experiments.compare", *args, timeout=1500)
 
 
+@pytest.mark.slow
 def test_quick_writes_every_row(compare_quick):
+    """Slow (trains SAC, PPO and the gradient method, evaluates every learner); the default run
+    covers its parts: test_brax (Brax's wrappers on the env, the agents' budget settings),
+    test_grad and test_adaptation (the gradient method's rollout gradient and settings), test_train_cli
+    (the DDPG smoke run and its evaluation beside the fixed gaits), test_bad_input_is_refused_naming_it."""
     out, runs, p = compare_quick
     res = json.loads((out / "comparison" / "comparison.json").read_text())
     table = res["table"]
@@ -71,8 +76,10 @@ def test_quick_writes_every_row(compare_quick):
         assert f.is_file() and f.stat().st_size > 10_000 and f"comparison/{fig}" in md, fig
 
 
+@pytest.mark.slow
 def test_rerun_reuses_every_run_and_stage(compare_quick):
-    """The same command again trains and evaluates nothing: the same table, from the saved stages."""
+    """The same command again trains and evaluates nothing: the same table, from the saved stages.
+    Slow (needs the --quick run); default run: test_checkpoint's stage reuse (rundir.Stages)."""
     out, runs, _ = compare_quick
     before = json.loads((out / "comparison" / "comparison.json").read_text())
     p = _compare("--quick", "--out", str(out), "--runs", str(runs))
@@ -81,25 +88,28 @@ def test_rerun_reuses_every_run_and_stage(compare_quick):
     assert after["table"] == before["table"] and after["stage_wall_s"] == before["stage_wall_s"]
 
 
-def test_bad_input_is_refused_naming_it(tmp_path):
-    p = _compare("--quick", "--seeds", "0,x", "--out", str(tmp_path))
+def test_bad_input_is_refused_naming_it(tmp_path, cli):
+    p = cli("experiments.compare", "--quick", "--seeds", "0,x", "--out", tmp_path)
     assert p.returncode == 2 and "--seeds is '0,x'" in p.stderr, p.stderr[-500:]
-    p = _compare("--quick", "--grad-iterations", "-1", "--out", str(tmp_path))
+    p = cli("experiments.compare", "--quick", "--grad-iterations", "-1", "--out", tmp_path)
     assert p.returncode == 2 and "iterations=-1" in p.stderr, p.stderr[-500:]
     run = tmp_path / "runs" / "sac" / "seed-0"
     run.mkdir(parents=True)
     (run / "settings.json").write_text(json.dumps({"agent": "sac", "seed": 0, "brax": {"num_envs": 999}}))
-    p = _compare("--quick", "--out", str(tmp_path), "--runs", str(tmp_path / "runs"))
+    p = cli("experiments.compare", "--quick", "--out", tmp_path, "--runs", tmp_path / "runs")
     assert p.returncode != 0 and "num_envs=999" in p.stderr, p.stderr[-500:]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("agent", ["ppo", "sac"])
 def test_brax_agent_trains_on_the_registered_env(agent, compare_quick):
     """Brax's own PPO and SAC trainers, unchanged, on `envs.get_environment("salamander")` for the
     smoke config's budget (run by experiments.compare --quick, `compare_quick`): the
     run finishes with finite parameters, its checkpoints hold the env steps of the budget, and the
     policy `brax_agents.policy` reads back from the last checkpoint acts as Brax's own final policy
-    (on probe observations whose actions differ, so a policy ignoring its input would not pass)."""
+    (on probe observations whose actions differ, so a policy ignoring its input would not pass).
+    Slow (needs the --quick run); default run: test_brax (Brax's auto-reset wrapper on the env and
+    the agents' settings)."""
     from salamander_mjx import brax_agents
 
     _, runs, _ = compare_quick

@@ -67,13 +67,8 @@ def test_every_field_documented():
         assert doc and allowed, name
 
 
-def test_cli_bad_override_exits_nonzero_with_one_line():
-    p = subprocess.run(
-        [sys.executable, "-m", "experiments.open_loop", "terrain.mud_friction=-3"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+def test_cli_bad_override_exits_nonzero_with_one_line(cli):
+    p = cli("experiments.open_loop", "terrain.mud_friction=-3")
     assert p.returncode == 2
     err = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert len(err) == 1 and "terrain.mud_friction=-3.0" in err[0], p.stderr

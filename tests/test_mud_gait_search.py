@@ -42,7 +42,7 @@ def test_tiny_search_writes_results(tmp_path):
 
 
 @pytest.mark.slow  # a second search run; default run: tiny search
-def test_centre_drive_moves_the_search_and_is_checked(tmp_path):
+def test_centre_drive_moves_the_search_and_is_checked(tmp_path, cli):
     p = _search(
         "--centre-drive",
         "3.6",
@@ -64,7 +64,7 @@ def test_centre_drive_moves_the_search_and_is_checked(tmp_path):
     params = dict(zip(cpg.PARAM_NAMES, res["top"][0]["mud_params"]))
     assert abs(params["drive"] - 3.6) < 0.05  # spread 0.01 normalized around drive 3.6, not 3.01
     assert abs(params["rho"] - cpg.PAPER_GROUND[cpg.PARAM_NAMES.index("rho")]) < 1.0
-    bad = _search("--centre-drive", "99")
+    bad = cli("experiments.mud_gait_search", "--centre-drive", "99")
     assert bad.returncode == 2 and "--centre-drive=99" in bad.stderr and "allowed" in bad.stderr
 
 
@@ -77,7 +77,7 @@ def test_sensitivity_mode_writes_52_directions(tmp_path):
     assert (tmp_path / "mud_sensitivity.png").stat().st_size > 1000
 
 
-def test_drives_mode_reports_every_outcome_and_refuses_bad_drives(tmp_path):
+def test_drives_mode_reports_every_outcome_and_refuses_bad_drives(tmp_path, cli):
     p = _search("--drives", "3.3,3.6", "--repeats", "2", "--out", str(tmp_path), *TINY)
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads((tmp_path / "mud_drives.json").read_text())
@@ -86,5 +86,5 @@ def test_drives_mode_reports_every_outcome_and_refuses_bad_drives(tmp_path):
     for g in res["gaits"]:
         assert sum(g["outcome"].values()) == pytest.approx(1.0) and 0.0 <= g["flipped_rate"] <= 1.0
     assert (tmp_path / "mud_drives.png").stat().st_size > 1000
-    bad = _search("--drives", "3.3,99")
+    bad = cli("experiments.mud_gait_search", "--drives", "3.3,99")
     assert bad.returncode == 2 and "--drives='3.3,99'" in bad.stderr and "allowed" in bad.stderr

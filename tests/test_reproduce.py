@@ -44,7 +44,12 @@ def quick(tmp_path_factory, smoke_run):
     return out, runs, p
 
 
+@pytest.mark.slow
 def test_quick_writes_every_item(quick):
+    """Slow (the whole report pipeline: a second seed trained, 5 gaits x 2 terrains evaluated, traces,
+    rendering); the default run covers its parts: test_train_cli (the smoke run's evaluation beside
+    the fixed gaits), test_evaluate (paired evaluation, traces), test_render_one_frame_shows_robot_and_mud,
+    test_refuses_runs_of_another_config and the held-out checks below."""
     out, runs, p = quick
     res = json.loads((out / "results" / "results.json").read_text())
     assert res["seeds"] == [0, 1] and all((runs / f"seed-{s}" / "eval.json").is_file() for s in (0, 1))
@@ -71,7 +76,10 @@ def test_quick_writes_every_item(quick):
     assert (out / "results" / "table1.csv").read_text().count("\n") == 27
 
 
+@pytest.mark.slow
 def test_quick_rerun_reuses_every_stage(quick):
+    """Slow (needs the --quick run); default run: test_checkpoint's stage reuse (rundir.Stages, which
+    this command saves every stage with) and test_train_cli's reuse of a finished seed."""
     out, runs, _ = quick
     stages = sorted((out / "results" / "stages").glob("*.json"))
     before = {s.name: s.read_text() for s in stages}
@@ -82,10 +90,15 @@ def test_quick_rerun_reuses_every_stage(quick):
     assert {s.name: s.read_text() for s in sorted((out / "results" / "stages").glob("*.json"))} == before
 
 
-def test_refuses_runs_of_another_config(quick, tmp_path):
-    _, runs, _ = quick
-    p = _reproduce("--quick", "--seeds", "0,1", "--out", str(tmp_path), "--runs", str(runs), "ddpg.tau=0.5")
-    assert p.returncode == 2
+def test_refuses_runs_of_another_config(smoke_run, tmp_path, cli):
+    """A finished seed whose config differs from the one asked for is refused before anything runs."""
+    import shutil
+
+    runs = tmp_path / "runs"
+    shutil.copytree(smoke_run, runs / "seed-0")
+    p = cli("experiments.reproduce", "--quick", "--seeds", "0,1", "--out", tmp_path / "o", "--runs", runs,
+            "ddpg.tau=0.5")
+    assert p.returncode == 2 and not (runs / "seed-1").exists()
     assert "ddpg.tau" in p.stderr and "config differs" in p.stderr
 
 
@@ -98,8 +111,8 @@ def test_parse_heldout_errors(spec, msg):
         reproduce.parse_heldout(spec)
 
 
-def test_heldout_value_checked_before_anything_runs(tmp_path):
-    p = _reproduce("--quick", "--out", str(tmp_path), "--heldout", "mud_friction=9", timeout=120)
+def test_heldout_value_checked_before_anything_runs(tmp_path, cli):
+    p = cli("experiments.reproduce", "--quick", "--out", tmp_path, "--heldout", "mud_friction=9")
     assert p.returncode == 2
     assert "mud_friction" in p.stderr and "9" in p.stderr
     assert not (tmp_path / "results").exists()

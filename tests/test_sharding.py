@@ -4,7 +4,6 @@ import subprocess
 import sys
 import textwrap
 
-import pytest
 
 SCRIPT = textwrap.dedent("""
     import os
@@ -13,11 +12,7 @@ SCRIPT = textwrap.dedent("""
     import salamander_mjx as sm
     from salamander_mjx import parallel
     assert jax.device_count() == 2
-    # One deterministic start: from random CPG phases the first steps are violent enough that
-    # float32 rounding differences between the two compiled programs grow past 1e-6 in 10 steps
-    # (measured 3.6e-6 in one qpos entry); that is chaos, not a sharding error. On firm ground: in
-    # the v2 mud (foot resistance 8000 N s/m, solved implicitly) the two programs' float32 rounding
-    # grows to 3.7e-5 in a velocity within 10 steps (measured), again not a sharding error.
+    # One deterministic start on firm ground, a mud friction per env (data, as in a sweep).
     cfg = sm.load_config(
         "default", ["sim.ctrl_dt=0.02", "task.reset_phase_noise=0", "task.reset_limb_jitter=0"]
     )
@@ -31,12 +26,15 @@ SCRIPT = textwrap.dedent("""
         return jax.lax.scan(lambda s, _: (jax.vmap(env.step)(s, a), None), s, None, length=10)[0]
 
     run = jax.jit(rollout)
-    one = run(s0, a)
     s_sh, a_sh = parallel.shard_envs((s0, a))
     assert len(s_sh.obs.sharding.device_set) == 2
     many = run(s_sh, a_sh)
-    for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(many)):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-6)
+    # Each device steps its own 2 envs: the same program as 2 envs on one device, so the same bits.
+    # (A batch of 4 on one device is another program whose float32 rounding differs; 10 steps of
+    # this chaotic gait grow that to ~5e-2 in a velocity: measured, not a sharding error.)
+    halves = [run(*jax.tree.map(lambda x: x[i : i + 2], (s0, a))) for i in (0, 2)]
+    for x, y0, y1 in zip(jax.tree.leaves(many), *(jax.tree.leaves(h) for h in halves)):
+        np.testing.assert_array_equal(np.asarray(x), np.concatenate([np.asarray(y0), np.asarray(y1)]))
     try:
         parallel.shard_envs(jnp.zeros((3, 2)))
         raise SystemExit("indivisible batch was accepted")
@@ -49,14 +47,10 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="open regression of the mud course v2: after 10 steps of 0.02 s the 2-device and 1-device "
-    "programs differ by up to 1.6e-4 on firm ground and 3.7e-5 in mud (measured; tolerance 1e-6; v1 "
-    "agreed to 3.6e-6 before its chaotic start was removed). Not yet shown to be rounding rather "
-    "than a sharding error",
-)
 def test_sharded_matches_single_device():
+    """4 envs sharded over 2 CPU devices give bitwise the results of each device's 2 envs stepped
+    on one device (per-env terrain, 10 control steps); an indivisible batch is refused; open_loop
+    pads an odd batch and returns exactly its envs."""
     p = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "OK" in p.stdout

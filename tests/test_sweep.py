@@ -150,16 +150,8 @@ def test_cli_writes_csv_and_plots(tmp_path):
         assert (out / f).stat().st_size > 1000, f
 
 
-def test_cli_bad_grid_exits_2(tmp_path):
-    from tests.test_train_cli import ROOT
-
-    p = subprocess.run(
-        [sys.executable, "-m", "experiments.sweep", "--out", str(tmp_path), "grid.mud_fiction=0.1:1:3"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=ROOT,
-    )
+def test_cli_bad_grid_exits_2(tmp_path, cli):
+    p = cli("experiments.sweep", "--out", tmp_path, "grid.mud_fiction=0.1:1:3")
     assert p.returncode == 2
     lines = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and "mud_fiction" in lines[0], p.stderr

@@ -136,8 +136,8 @@ def test_checkpoint_of_another_config_is_refused_naming_the_field(golden, tmp_pa
 
 
 @pytest.mark.parametrize("override, expect", [("ddpg.tau=-1", "ddpg.tau=-1.0"), ("ddpg.tua=0.1", "ddpg.tua")])
-def test_bad_override_exits_with_one_line(override, expect, tmp_path):
-    p = _train("--config", "smoke", "--out", str(tmp_path / "r"), override, timeout=120)
+def test_bad_override_exits_with_one_line(override, expect, tmp_path, cli):
+    p = cli("experiments.train", "--config", "smoke", "--out", tmp_path / "r", override)
     assert p.returncode == 2
     lines = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and expect in lines[0], p.stderr
@@ -281,7 +281,7 @@ def test_progress_bar_clock_redraws_while_a_chunk_runs():
     assert out.count("\r") >= 4 and "reward +0.100" in out
 
 
-def test_seeds_reuses_finished_runs_and_writes_a_summary(golden, tmp_path):
+def test_seeds_reuses_finished_runs_and_writes_a_summary(golden, tmp_path, cli):
     """--seeds: a finished seed's run is reused (not retrained), summary.json holds the mean and
     spread over seeds and each seed's eval; bad seed lists get one line naming the flag."""
     import shutil
@@ -299,7 +299,7 @@ def test_seeds_reuses_finished_runs_and_writes_a_summary(golden, tmp_path):
     assert summary["per_seed"]["0"]["oracle_success_rate"] == ev["oracle_success_rate"]
     assert (tmp_path / "summary.png").stat().st_size > 1000
     for bad in ("0,x", "1,1"):
-        p = _train("--config", "smoke", "--seeds", bad, "--out", str(tmp_path / "bad"))
+        p = cli("experiments.train", "--config", "smoke", "--seeds", bad, "--out", tmp_path / "bad")
         assert p.returncode == 2 and "seeds" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
 
 
@@ -330,7 +330,7 @@ def test_seeds_summary_statistics():
     assert np.isnan(training.seeds_summary(evals)["mean_params_mud"][0])
 
 
-def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path):
+def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path, cli):
     """experiments.evaluate on a finished run: the same figures as the run's eval.json."""
     e = dict(os.environ)
     e.setdefault("SALAMANDER_CPU_DEVICES", "1")
@@ -341,12 +341,5 @@ def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path):
     assert "eval.json: identical figures" in p.stdout, p.stdout
     fresh, saved = json.loads(out.read_text()), json.loads((golden / "eval.json").read_text())
     assert fresh["policies"] == saved["policies"]
-    p = subprocess.run(
-        [sys.executable, "-m", "experiments.evaluate", str(tmp_path / "nope")],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=ROOT,
-        env=e,
-    )
+    p = cli("experiments.evaluate", tmp_path / "nope")
     assert p.returncode == 2 and "not a run directory" in p.stderr, p.stderr
