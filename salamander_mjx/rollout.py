@@ -133,6 +133,12 @@ def run(
         policies = jax.device_put(
             policies, jax.sharding.NamedSharding(parallel.env_sharding().mesh, jax.sharding.PartitionSpec())
         )
+    # Names label tables and plots, not programs: without them, policies of one kind and shape
+    # (e.g. PAPER_GROUND and PAPER_MUD, or two trained actors) share one compiled rollout.
+    if isinstance(policies, tuple):
+        policies = tuple(p.replace(name="") for p in policies)
+    else:
+        policies = policies.replace(name="")
     initial_out, records, summary = _compiled(env, int(n_steps), record, reduce, initial)(policies, keys, tp)
     keep = np.concatenate([np.arange(n) + b * size for b in range(blocks)])
 

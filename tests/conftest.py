@@ -167,6 +167,19 @@ def pytest_configure(config):
     config._census_workers = []
 
 
+# The order the test files are handed to the xdist workers (pyproject: --dist loadfile
+# --no-loadscope-reorder), longest first so that neither worker is left with a long file at the end;
+# files not named keep their place after these. Measured by the census and --durations on a cold run.
+FILE_ORDER = (
+    "test_train_cli.py",  # trains the session's smoke run first (the notebooks and reproduce reuse it)
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(FILE_ORDER)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(rank)))  # stable: within a file as written
+
+
 def pytest_runtest_setup(item):
     _CENSUS.tag = item.nodeid.split("::")[0]
     os.environ["SALAMANDER_COMPILE_CENSUS_TAG"] = _CENSUS.tag

@@ -239,16 +239,17 @@ def test_episode_drive_offsets_are_drawn_at_start_and_redrawn_at_each_reset():
     assert np.all(x3 != x0[:, drive]) and abs(x3.std() / scale - 0.5) < 0.1
 
 
-def test_run_directory_is_a_sweep_controller(golden):
-    """The trained actor loads from a run directory (sha256 checked) and drives a sweep."""
+def test_run_directory_is_a_sweep_controller(golden, small_cfg):
+    """The trained actor loads from a run directory (sha256 checked) and drives a sweep (test_sweep's
+    grid and small physics: the program its actor sweep compiles)."""
     import salamander_mjx as sm
+    from tests.test_sweep import DUR
 
     ctrl = sm.policy.load(golden)
     assert ctrl.kind == "actor" and len(ctrl.params) == 3
     assert ctrl.params[0]["w"].shape == (7, 500) and ctrl.params[-1]["w"].shape == (300, 26)
-    cfg = sm.load_config("smoke")
-    df = sm.sweep(cfg, golden, 0.1, mud_friction=[0.3], mud_start=[-1.0])
-    assert np.isfinite(df["progress"]).all() and np.isfinite(df["mud_drive"]).all()
+    df = sm.sweep(small_cfg, golden, DUR, mud_friction=[0.2, 0.9], mud_start=[-1.0, 5.0])
+    assert np.isfinite(df["progress"]).all() and np.isfinite(df.loc[df["mud_start"] < 0, "mud_drive"]).all()
 
 
 def test_library_modules_do_not_shell_out_or_import_the_commands():
