@@ -238,21 +238,14 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
     chunk_fn = jax.jit(fns.chunk, donate_argnums=0)
     n_chunks = -(-cfg.train.total_env_steps // (cfg.train.num_envs * cfg.train.steps_per_chunk))
 
-    # Trace the chunk first, on an abstract state (shapes only): tracing is Python-bound and ran
-    # 2-3x slower while the pre-training's XLA threads held both cores (measured 7.9 s vs 2.9 s).
+    # The train state's shapes, then (on resume) the checkpoint read and checked against them and
+    # the config, before any tracing: a corrupt or incompatible checkpoint is refused in seconds.
     t0 = time.time()
     actor_shape = jax.eval_shape(
         lambda k: networks.actor_init(k, env.observation_size, env.action_size), k_init
     )
     abstract = T.abstract(jax.eval_shape(fns.init, k_init, actor_shape))
-    lowered = chunk_fn.lower(abstract)
-    phase["trace_s"] = time.time() - t0
-
-    # Supervised pre-training (deterministic from the seed; skipped on resume: the checkpoint
-    # replaces the whole state). Dispatched without waiting: it runs while the chunk compiles.
-    t0 = time.time()
     start_chunk = 0
-    losses = run.pretrain_loss() if resume else None
     if resume:
         path = run.latest_checkpoint()
         if path is None:
@@ -267,6 +260,16 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
                 f"{config_diff(saved, cfg_dict)}"
             )
         start_chunk = manifest["chunk"]
+    # Trace the chunk first, on the abstract state: tracing is Python-bound and ran 2-3x slower
+    # while the pre-training's XLA threads held both cores (measured 7.9 s vs 2.9 s).
+    lowered = chunk_fn.lower(abstract)
+    phase["trace_s"] = time.time() - t0
+
+    # Supervised pre-training (deterministic from the seed; skipped on resume: the checkpoint
+    # replaces the whole state). Dispatched without waiting: it runs while the chunk compiles.
+    t0 = time.time()
+    losses = run.pretrain_loss() if resume else None
+    if resume:
         ts = jax.tree.map(jnp.asarray, ts)
         run.truncate(start_chunk)
         log(f"resumed {run.path} at chunk {start_chunk}/{n_chunks}")

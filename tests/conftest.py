@@ -112,7 +112,8 @@ def smoke_run(tmp_path_factory):
     with open(root / "lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes (or the process dies)
         if not (run / "eval.json").is_file() and not failed.is_file():
-            p = run_command("experiments.train", "--config", "smoke", "--out", run)
+            # a hang guard, not a speed check: cold on a loaded 2-core host this took 8-10 min
+            p = run_command("experiments.train", "--config", "smoke", "--out", run, timeout=1800)
             if p.returncode != 0:
                 failed.write_text(f"exit {p.returncode}\n{p.stderr[-3000:]}")
     assert not failed.is_file(), failed.read_text()
@@ -171,7 +172,24 @@ def pytest_configure(config):
 # --no-loadscope-reorder), longest first so that neither worker is left with a long file at the end;
 # files not named keep their place after these. Measured by the census and --durations on a cold run.
 FILE_ORDER = (
-    "test_train_cli.py",  # trains the session's smoke run first (the notebooks and reproduce reuse it)
+    "test_train_cli.py",  # the critical path: trains the session's smoke run, kills and resumes it
+    "test_grad.py",  # the other worker starts on the heaviest independent programs
+    "test_checkpoint.py",  # light: xdist hands each worker two files at once; this is the first's second
+    "test_ddpg_train.py",
+    "test_env.py",
+    "test_start.py",
+    "test_c_backend.py",
+    "test_sweep.py",
+    "test_sharding.py",
+    "test_mud_gait_search.py",
+    "test_contact.py",
+    "test_servo_audit.py",
+    "test_brax.py",
+    "test_mjx_vs_c.py",
+    "test_ddpg_learns.py",
+    "test_evaluate.py",  # after the smoke run: its evaluation programs are in the persistent cache
+    "test_notebooks.py",  # after test_sweep and the smoke run, whose programs its kernels load
+    "test_reproduce.py",
 )
 
 

@@ -116,9 +116,12 @@ def test_a_diverging_simulation_comes_back_as_nan_and_is_reset_by_the_env(c_smok
     assert np.isfinite(np.asarray(nxt.obs)).all() and np.isfinite(np.asarray(nxt.pipeline_state.qpos)).all()
 
 
+@pytest.mark.slow
 def test_the_trainer_runs_unchanged_with_the_c_backend(tmp_path):
     """The smoke run end to end (pre-training, chunks over the test session's devices, checkpoints,
-    final evaluation) with sim.backend=c."""
+    final evaluation) with sim.backend=c. Slow (its host-callback programs are compiled again at
+    every run); the default run covers the trainer (test_train_cli's smoke run, MJX) and the C
+    backend's batched step (the tests above)."""
     import json
 
     res = sm.training.train(sm.load_config("smoke", ["sim.backend=c"]), tmp_path / "run", progress=False,

@@ -11,19 +11,22 @@ from salamander_mjx.ddpg import networks
 
 
 def _cfg():
-    return sm.load_config("default", ["sim.ctrl_dt=0.02", "task.episode_length_s=0.3"])  # random start phases
+    """The smoke config (0.02 s steps, 0.2 s episodes, random start phases): the evaluations below
+    have the shapes of the smoke run's own (train.eval_episodes, curve_episodes), so they reuse the
+    programs its final evaluation and learning curve compiled."""
+    return sm.load_config("smoke")
 
 
 def test_evaluating_policies_together_equals_each_alone():
-    """evaluate([actor, fixed gait]) gives each policy the same starts and the same results as
-    evaluating it alone."""
+    """evaluate([actor, fixed gait, terrain switch]) (the smoke run's final evaluation) gives each
+    policy the same starts and the same results as evaluating it alone."""
     cfg = _cfg()
-    actor = networks.actor_init(jax.random.PRNGKey(3), 7, 26, hidden=(16, 8))
+    actor = networks.actor_init(jax.random.PRNGKey(3), 7, 26)
     actor = policy.actor(jax.tree.map(lambda w: 30.0 * w, actor))  # outputs far from 0: the policies differ
-    fixed = policy.load("paper_ground")
-    n = 3
-    both = sm.evaluate(cfg, [actor, fixed], n)
-    alone = [sm.evaluate(cfg, actor, n), sm.evaluate(cfg, fixed, n)]
+    fixed, switch = policy.load("paper_ground"), policy.load("best_switch")
+    n = cfg.train.eval_episodes
+    both = sm.evaluate(cfg, [actor, fixed, switch], n)
+    alone = [sm.evaluate(cfg, actor, n), sm.evaluate(cfg, fixed, n), sm.evaluate(cfg, switch, n)]
     for b, a in zip(both, alone):
         np.testing.assert_allclose(b["progress"], a["progress"], rtol=0, atol=1e-5)
         np.testing.assert_array_equal(b["reached"], a["reached"])
@@ -32,7 +35,7 @@ def test_evaluating_policies_together_equals_each_alone():
     for b in both:  # every episode has exactly one outcome
         assert sum(b["outcome"].values()) == pytest.approx(1.0)
         assert set(b["outcome"]) == set(sm.evaluation.OUTCOME_KEYS)
-        assert b["outcome"]["time_limit"] == 1.0  # 0.3 s from the line: nothing else can happen
+        assert b["outcome"]["time_limit"] == 1.0  # 0.2 s from the line: nothing else can happen
         assert b["flipped_rate"] == 0.0 and b["flipped"].shape == (n,)  # 0.3 s from rest: upright
     assert np.abs(both[0]["mean_params_ground"] - both[1]["mean_params_ground"]).max() > 1e-2
     np.testing.assert_allclose(both[1]["mean_params_ground"], cpg.PAPER_GROUND, rtol=1e-5, atol=1e-6)
@@ -41,12 +44,13 @@ def test_evaluating_policies_together_equals_each_alone():
 def test_evaluation_is_reproducible():
     """The same policy and seed give identical figures; another seed gives other starts."""
     cfg = _cfg()
-    a, b = sm.evaluate(cfg, policy.load("paper_ground"), 4), sm.evaluate(cfg, policy.load("paper_ground"), 4)
+    n = cfg.train.eval_episodes  # test_evaluating_policies_together_equals_each_alone's rollout
+    a, b = sm.evaluate(cfg, policy.load("paper_ground"), n), sm.evaluate(cfg, policy.load("paper_ground"), n)
     np.testing.assert_array_equal(a["progress"], b["progress"])
     c = sm.evaluate(
-        sm.load_config("default", ["sim.ctrl_dt=0.02", "task.episode_length_s=0.3", "seed=1"]),
+        sm.load_config("smoke", ["seed=1"]),
         policy.load("paper_ground"),
-        4,
+        n,
     )
     assert not np.array_equal(a["progress"], c["progress"])
 

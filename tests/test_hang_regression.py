@@ -24,7 +24,11 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_pinned_jax_completes_200_step_scan_at_256_envs(tmp_path):
+    """Slow (its own 256-env program in a fresh process); the default run steps 256 envs in a jitted
+    scan of batched env steps too (test_start.py::test_no_flip_in_the_first_5_s_over_256_random_starts),
+    and CI runs this one at every landing (`pytest -m slow`)."""
     try:
         p = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=480)
     except subprocess.TimeoutExpired:

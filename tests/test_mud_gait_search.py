@@ -26,7 +26,11 @@ def _search(*args):
     )
 
 
+@pytest.mark.slow
 def test_tiny_search_writes_results(tmp_path):
+    """Slow (two search stages, each its own evaluation programs); the default run covers the same
+    command, its evaluation of gaits on the course and its JSON and PNG output with
+    test_drives_mode_reports_every_outcome_and_refuses_bad_drives."""
     p = _search("--candidates", "4", "--top", "2", "--repeats", "2", "--out", str(tmp_path), *TINY)
     assert p.returncode == 0, p.stderr[-3000:]
     res = json.loads((tmp_path / "mud_gait_search.json").read_text())

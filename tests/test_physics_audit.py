@@ -25,7 +25,12 @@ def test_bad_input_is_refused_naming_it(argv, needle, capsys, tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_tiny_audit_writes_a_row_per_variant_and_gait(capsys, tmp_path):
+    """Slow (C-backend rollouts: host-callback programs are never persistently cached, ~14 compiled
+    each run); the default run covers its parts: test_c_backend (the C backend against MJX, its
+    batched and single-env steps), test_evaluate (paired evaluation and outcomes) and the argument
+    checks above."""
     out = tmp_path / "audit.json"
     argv = ["--variants", "c:euler:2", "--episodes", "2", "--out", str(out),
             "sim.ctrl_dt=0.02", "task.episode_length_s=0.1"]

@@ -55,10 +55,15 @@ def chunked_df(small_cfg):
     )
 
 
-def test_chunking_does_not_change_results_bitwise(chunked_df, grid_df):
-    # Was a strict xfail from the mud course v2 until 2026-12-16: the CPG's 20 x 20 coupling sum
-    # rounded differently with the batch size; summed over the incoming edges it does not.
-    np.testing.assert_array_equal(chunked_df["progress"], grid_df["progress"])
+def test_chunking_does_not_change_results_bitwise(small_cfg, chunked_df):
+    """Chunks of 2 give every point bitwise what a sweep of just that chunk's points gives (the same
+    program on the same inputs): cutting, padding and gathering the chunks change nothing.
+    Batches of different sizes are different XLA programs, and on some CPUs their float32 rounding
+    differs (measured 2026-12-18 on an AMD EPYC host: 3.7e-7 m of progress between a batch of 4 and
+    chunks of 2; equal bits on the CI host of 2026-12-16): that is bounded by the test below."""
+    for k, mu in enumerate((0.2, 0.9)):
+        part = sm.sweep(small_cfg, "paper_ground", DUR, mud_friction=[mu], mud_start=[-1.0, 5.0])
+        np.testing.assert_array_equal(chunked_df["progress"][2 * k : 2 * k + 2], part["progress"])
 
 
 def test_chunking_agrees_to_float32_rounding(chunked_df, grid_df):

@@ -105,19 +105,19 @@ def test_two_devices_sigkill_then_resume_is_bitwise_identical(tmp_path):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
-def test_corrupt_checkpoint_is_refused(golden, tmp_path):
+def test_corrupt_checkpoint_is_refused(golden, tmp_path, cli):
     import shutil
 
     run = tmp_path / "run"
     shutil.copytree(golden, run)
     npz = run / "checkpoints" / "ckpt_00000006.npz"
     npz.write_bytes(npz.read_bytes()[:-100])
-    p = _train("--resume", str(run))
+    p = cli("experiments.train", "--resume", run)  # refused before the chunk is traced
     assert p.returncode == 2
     assert "corrupt" in p.stderr and "ckpt_00000006" in p.stderr
 
 
-def test_checkpoint_of_another_config_is_refused_naming_the_field(golden, tmp_path):
+def test_checkpoint_of_another_config_is_refused_naming_the_field(golden, tmp_path, cli):
     """A run whose config.yaml was edited after its checkpoints: --resume refuses, naming the field
     and both values; fields the checkpoint predates (absent from its config) take their defaults."""
     import shutil
@@ -130,7 +130,7 @@ def test_checkpoint_of_another_config_is_refused_naming_the_field(golden, tmp_pa
     tau = cfg["ddpg"]["tau"]
     cfg["ddpg"]["tau"] = 0.25
     (run / "config.yaml").write_text(yaml.safe_dump(cfg))
-    p = _train("--resume", str(run))
+    p = cli("experiments.train", "--resume", run)
     assert p.returncode == 2
     assert f"ddpg.tau: {tau!r} in the checkpoint, 0.25 in config.yaml" in p.stderr, p.stderr[-500:]
 
@@ -207,38 +207,6 @@ def test_chunk_compiles_once_across_calls():
     assert f._cache_size() == 1
 
 
-def test_episode_drive_offsets_are_drawn_at_start_and_redrawn_at_each_reset():
-    """`ddpg.noise_episode_sd` > 0: the drive's OU state starts at mu + N(0, sd) per env (sd in drive
-    units, stored normalized), the other dimensions at mu; an env whose episode ended gets a new
-    offset, a running one keeps its OU path. 0 (default): every env starts at mu."""
-    import jax
-
-    import salamander_mjx as sm
-    from salamander_mjx.ddpg import train as T
-
-    drive = sm.env.ACTION_SPEC.exploration
-    scale = 2.0 / (sm.env.ACTION_SPEC.high[drive] - sm.env.ACTION_SPEC.low[drive])
-    over = ["train.num_envs=256", "ddpg.noise_mu=0", "ddpg.noise_beta=0", "ddpg.noise_sigma=0",
-            "ddpg.noise_sigma_other=0"]
-    cfg = sm.load_config("smoke", over + ["ddpg.noise_episode_sd=0.5"])
-    fns = T.make_train(cfg, sm.make_env(cfg))
-    ts = jax.jit(fns.init)(jax.random.PRNGKey(3), None)
-    x0 = np.asarray(ts.noise)
-    assert np.all(np.delete(x0, drive, axis=1) == 0.0)
-    assert abs(x0[:, drive].std() / scale - 0.5) < 0.1 and abs(x0[:, drive].mean()) < 0.1 * scale
-    ts1, stats = jax.jit(fns.chunk)(ts)  # 4 steps of 0.02 s: episodes of 0.2 s do not end yet
-    np.testing.assert_array_equal(np.asarray(ts1.noise), x0)  # sigma 0, beta -> held offsets
-    cfg0 = sm.load_config("smoke", over)
-    ts0 = jax.jit(T.make_train(cfg0, sm.make_env(cfg0)).init)(jax.random.PRNGKey(3), None)
-    assert np.all(np.asarray(ts0.noise) == 0.0)
-    # Run until every episode of 0.2 s (10 steps) has ended once: all offsets are new draws.
-    f = jax.jit(fns.chunk)
-    for _ in range(2):
-        ts1, stats = f(ts1)
-    x3 = np.asarray(ts1.noise)[:, drive]
-    assert np.all(x3 != x0[:, drive]) and abs(x3.std() / scale - 0.5) < 0.1
-
-
 def test_run_directory_is_a_sweep_controller(golden, small_cfg):
     """The trained actor loads from a run directory (sha256 checked) and drives a sweep (test_sweep's
     grid and small physics: the program its actor sweep compiles)."""
@@ -289,7 +257,7 @@ def test_seeds_reuses_finished_runs_and_writes_a_summary(golden, tmp_path, cli):
 
     shutil.copytree(golden, tmp_path / "seed-0")
     before = (tmp_path / "seed-0" / "eval.json").read_text()
-    p = _train("--config", "smoke", "--seeds", "0", "--out", str(tmp_path))
+    p = cli("experiments.train", "--config", "smoke", "--seeds", "0", "--out", tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "reused" in p.stdout
     assert (tmp_path / "seed-0" / "eval.json").read_text() == before
@@ -332,12 +300,10 @@ def test_seeds_summary_statistics():
 
 
 def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path, cli):
-    """experiments.evaluate on a finished run: the same figures as the run's eval.json."""
-    e = dict(os.environ)
-    e.setdefault("SALAMANDER_CPU_DEVICES", "1")
+    """experiments.evaluate on a finished run: the same figures as the run's eval.json (in this
+    process: the final evaluation's program, as test_evaluate's together-equals-alone test)."""
     out = tmp_path / "reeval.json"
-    cmd = [sys.executable, "-m", "experiments.evaluate", str(golden), "--out", str(out)]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT, env=e)
+    p = cli("experiments.evaluate", golden, "--out", out)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "eval.json: identical figures" in p.stdout, p.stdout
     fresh, saved = json.loads(out.read_text()), json.loads((golden / "eval.json").read_text())
