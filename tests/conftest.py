@@ -112,7 +112,7 @@ def smoke_run(tmp_path_factory):
     with open(root / "lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes (or the process dies)
         if not (run / "eval.json").is_file() and not failed.is_file():
-            # a hang guard, not a speed check: cold on a loaded 2-core host this took 8-10 min
+            # a hang guard, not a speed check (600 s ran out on a host shared with another test run)
             p = run_command("experiments.train", "--config", "smoke", "--out", run, timeout=1800)
             if p.returncode != 0:
                 failed.write_text(f"exit {p.returncode}\n{p.stderr[-3000:]}")

@@ -17,7 +17,7 @@ from salamander_mjx import render
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
-def _reproduce(*args, timeout=900):
+def _reproduce(*args, timeout=1800):  # a hang guard (15 min ran out on a host shared with another test run)
     env = dict(os.environ, SALAMANDER_CPU_DEVICES="1")
     return subprocess.run(
         [sys.executable, "-m", "experiments.reproduce", *args],
