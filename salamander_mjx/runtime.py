@@ -18,17 +18,39 @@ def set_cpu_devices(n: int | None = None) -> int:
     return n
 
 
-def setup_jax(cache_dir: str | None = None) -> None:
-    """Enable JAX's persistent compilation cache (default ~/.cache/salamander_mjx/jax)."""
+def default_cache_dir() -> str:
+    """The persistent compilation cache's folder: SALAMANDER_JAX_CACHE, else
+    ~/.cache/salamander_mjx/jax."""
+    home = pathlib.Path.home() / ".cache" / "salamander_mjx" / "jax"
+    return os.environ.get("SALAMANDER_JAX_CACHE", str(home))
+
+
+def enable_compilation_cache(cache_dir: str | None = None) -> str:
+    """JAX's persistent compilation cache in `cache_dir` (default: `default_cache_dir()`): every
+    program that takes >= 0.5 s to compile is written there and loaded by later processes.
+    Returns the folder.
+
+    The cache is relocatable: JAX by default also points XLA's GPU autotuning cache into the cache
+    folder (`jax_persistent_cache_enable_xla_caches`), and that path is part of every program's
+    cache key, so a cache copied or moved to another folder missed every program (measured here:
+    a suite run on a copy of a full cache recompiled all its MJX programs). This project runs on
+    the CPU, where that autotuning cache does nothing; it is switched off, and the key then
+    depends on the program, JAX/XLA and the machine only (tests/test_config.py)."""
     import jax
 
-    cache = cache_dir or os.environ.get(
-        "SALAMANDER_JAX_CACHE", str(pathlib.Path.home() / ".cache" / "salamander_mjx" / "jax")
-    )
+    cache = cache_dir or default_cache_dir()
     pathlib.Path(cache).mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
+    return cache
+
+
+def setup_jax(cache_dir: str | None = None) -> None:
+    """Enable JAX's persistent compilation cache (`enable_compilation_cache`; default
+    ~/.cache/salamander_mjx/jax) and, when the test suite asks for it, its compile census."""
+    enable_compilation_cache(cache_dir)
     census = os.environ.get("SALAMANDER_COMPILE_CENSUS")
     if census:  # the test suite's compile census (tests/conftest.py) counts this process too
         record_compiles_at_exit(census, os.environ.get("SALAMANDER_COMPILE_CENSUS_TAG", "-"))

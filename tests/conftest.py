@@ -12,15 +12,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering (tests/test_repr
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-_CACHE = os.environ.get(
-    "SALAMANDER_JAX_CACHE", str(pathlib.Path.home() / ".cache" / "salamander_mjx" / "jax")
-)
-pathlib.Path(_CACHE).mkdir(parents=True, exist_ok=True)
-jax.config.update("jax_compilation_cache_dir", _CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-
 import salamander_mjx as sm  # noqa: E402
-from salamander_mjx.runtime import CENSUS_FIELDS, CompileCensus  # noqa: E402
+from salamander_mjx.runtime import CENSUS_FIELDS, CompileCensus, enable_compilation_cache  # noqa: E402
+
+_CACHE = enable_compilation_cache()  # the commands' cache and settings (SALAMANDER_JAX_CACHE)
 
 SMALL = [
     "sim.ctrl_dt=0.02",

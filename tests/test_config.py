@@ -160,3 +160,32 @@ def test_launch_prints_no_absent_warp_notice_but_keeps_other_lines():
     assert _mjx_import.without_absent_warp_notice(text) == (
         "Failed to import warp: CUDA driver version is insufficient\nsomething else\n"
     )
+
+
+_CACHED_PROGRAM = """
+import sys, jax, jax.numpy as jnp
+from salamander_mjx.runtime import CompileCensus, enable_compilation_cache
+enable_compilation_cache(sys.argv[1])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)  # this tiny program too
+census = CompileCensus().install()
+jax.block_until_ready(jax.jit(lambda x: jnp.sin(x) @ x.T)(jnp.ones((8, 8))))
+print(int(census.row()["cache_hits"]), int(census.row()["cache_writes"]))
+"""
+
+
+def test_compilation_cache_still_hits_after_it_is_moved(tmp_path):
+    """A compilation cache copied to another folder (a CI cache, another user's copy) still serves
+    the programs it holds: the cache key does not contain the folder (runtime.enable_compilation_cache
+    switches off JAX's GPU autotuning cache, whose path inside the folder was part of every key)."""
+    import shutil
+
+    def run(folder):
+        p = subprocess.run([sys.executable, "-c", _CACHED_PROGRAM, str(folder)], capture_output=True,
+                           text=True, timeout=300)
+        assert p.returncode == 0, p.stderr[-2000:]
+        return p.stdout.split()
+
+    hits, writes = run(tmp_path / "first")
+    assert hits == "0" and int(writes) >= 1  # compiled and written
+    shutil.copytree(tmp_path / "first", tmp_path / "moved")
+    assert run(tmp_path / "moved") == [writes, "0"]  # every one loaded from the copy, none compiled
