@@ -59,11 +59,11 @@ def test_step_batch_equals_vmap_of_step(small_env, batched_step, batched_reset):
 def test_step_traced_once_reset_and_step_avals_equal(small_env, batched_reset):
     traces = []
 
-    def f(state, action):
+    def step(state, action):  # the `batched_step` fixture's program, name included (one compile)
         traces.append(1)
         return jax.vmap(small_env.step)(state, action)
 
-    step = jax.jit(f)
+    step = jax.jit(step)
     s0 = _reset(small_env, batched_reset)
     s1 = step(s0, _actions())
     s2 = step(s1, _actions())
@@ -211,25 +211,21 @@ def test_terrain_properties_change_smoothly_along_course(small_env):
     np.testing.assert_allclose(float(margin[-1]), -tp.mud_depth, rtol=1e-3)  # the mud's bottom
 
 
-def test_sinkage_is_deeper_in_mud(small_env):
+def test_sinkage_is_deeper_in_mud(small_env, batched_step, batched_reset):
     """At rest, the robot stands on the surface on firm ground; in mud it sinks centimetres into
-    it (slowly: the mud's vertical resistance carries it) and never below the mud's bottom."""
-    step = jax.jit(small_env.step)
-    heights = []
-    for start in (100.0, -100.0):  # all ground, all mud
-        tp = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain).batched(1, mud_start=start)
-        tp = jax.tree.map(lambda x: x[0], tp)
-        s = small_env.reset(jax.random.PRNGKey(0), tp)
-        rest = sm.cpg.PAPER_GROUND.copy()
-        rest[7] = 0.5  # drive below threshold: CPG silent, robot stands still
-        for _ in range(50):
-            s = step(s, sm.cpg.to_action(rest))
-        z = np.asarray(s.pipeline_state.geom_xpos[small_env.idx.contact_geoms, 2])
-        radius = small_env.mj_model.geom_size[small_env.idx.contact_geoms, 0]
-        heights.append(float((z - radius).min()))  # lowest point of the robot: < 0 is sinkage
-    assert heights[0] > -0.002, heights  # firm ground: millimetres
+    it (slowly: the mud's vertical resistance carries it) and never below the mud's bottom.
+    Envs 0-1 all firm ground, envs 2-3 all mud, in one batch."""
+    s = _reset(small_env, batched_reset, mud_start=np.array([100.0, 100.0, -100.0, -100.0]))
+    rest = sm.cpg.PAPER_GROUND.copy()
+    rest[7] = 0.5  # drive below threshold: CPG silent, robot stands still
+    for _ in range(50):
+        s = batched_step(s, _actions(rest))
+    z = np.asarray(s.pipeline_state.geom_xpos[:, small_env.idx.contact_geoms, 2])
+    radius = small_env.mj_model.geom_size[small_env.idx.contact_geoms, 0]
+    heights = (z - radius).min(axis=1)  # lowest point of each robot: < 0 is sinkage
+    assert np.all(heights[:2] > -0.002), heights  # firm ground: millimetres
     depth = small_env.cfg.terrain.mud_depth
-    assert -depth - 0.002 < heights[1] < heights[0] - 0.02, heights  # mud: centimetres, above the bottom
+    assert np.all(-depth - 0.002 < heights[2:]) and np.all(heights[2:] < heights[:2].min() - 0.02), heights
 
 
 def test_reset_phase_noise_draws_a_new_start_from_the_env_key():
@@ -274,21 +270,17 @@ def test_outcome_is_set_once_by_the_env(small_env, batched_step, batched_reset):
     a = _actions()
     s1 = batched_step(_reset(small_env, batched_reset), a)
     np.testing.assert_array_equal(np.asarray(s1.info["outcome"]), [sm.env.RUNNING] * N)
-    assert np.all(np.asarray(s1.done) == 0.0)
-    e = sm.make_env(
-        sm.load_config(
-            "default",
-            [
-                "sim.ctrl_dt=0.1",
-                "task.reset_phase_noise=0",
-                "task.reset_limb_jitter=0",
-                "task.episode_length_s=0.1",
-            ],
-        )
-    )
-    out = jax.jit(jax.vmap(e.step))(jax.vmap(e.reset)(jax.random.split(jax.random.PRNGKey(0), N)), a)
-    np.testing.assert_array_equal(np.asarray(out.info["outcome"]), [sm.env.TIME_LIMIT] * N)
-    assert np.all(np.asarray(out.done) == 1.0) and np.all(np.asarray(out.info["time_limit"]) == 1.0)
+    assert np.all(np.asarray(s1.done) == 0.0) and np.all(np.asarray(s1.info["episode_step"]) == 1)
+    # The step count reaches the time limit (the episode's last step, in the batched_step program):
+    # env 0 is one step short of it, the others far from it.
+    limit = round(small_env.cfg.task.episode_length_s / small_env.dt)
+    steps = np.array([limit - 1, limit - 2, 1, 1], np.int32)
+    s1 = s1.replace(info={**s1.info, "episode_step": jnp.asarray(steps)})
+    out = batched_step(s1, a)
+    np.testing.assert_array_equal(np.asarray(out.info["outcome"]), [sm.env.TIME_LIMIT] + [sm.env.RUNNING] * 3)
+    np.testing.assert_array_equal(np.asarray(out.done), [1.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(out.info["time_limit"]), [1.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(out.info["episode_step"]), steps + 1)
     # PAPER_GROUND on firm ground walks past a target 0.1 m ahead within a few seconds.
     e = sm.make_env(
         sm.load_config(
