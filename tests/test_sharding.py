@@ -11,6 +11,8 @@ SCRIPT = textwrap.dedent("""
     import jax, jax.numpy as jnp, numpy as np
     import salamander_mjx as sm
     from salamander_mjx import parallel
+    from salamander_mjx.runtime import setup_jax
+    setup_jax()  # the suite's compilation cache (SALAMANDER_JAX_CACHE) and compile census
     assert jax.device_count() == 2
     # One deterministic start on firm ground, a mud friction per env (data, as in a sweep).
     cfg = sm.load_config(
