@@ -15,7 +15,7 @@ import pytest  # noqa: E402
 import salamander_mjx as sm  # noqa: E402
 from salamander_mjx.runtime import CENSUS_FIELDS, CompileCensus, enable_compilation_cache  # noqa: E402
 
-_CACHE = enable_compilation_cache()  # the commands' cache and settings (SALAMANDER_JAX_CACHE)
+enable_compilation_cache()  # the commands' cache and settings (SALAMANDER_JAX_CACHE)
 
 SMALL = [
     "sim.ctrl_dt=0.02",
