@@ -126,9 +126,31 @@ class TerrainConfig:
                                 "1 / (sim.sim_dt x 0.95), beyond which one step over-corrects the contact "
                                 "velocity (190 at 5 ms; 300 bounced feet back at restitution 0.8)", 0.0, 1e5)
     mud_depth: float = _f(0.10,
-                          "depth of the mud: its firm bottom lies this far below the surface z = 0 (a "
-                          "negative contact margin -mud_depth x s(y) on each contact geom) [m]; 0.10 "
-                          "buries the feet and lets the belly touch the mud", 0.0, 0.5)
+                          "depth at which the body links' bellies find support in mud (a negative contact "
+                          "margin -mud_depth x s(y) on each belly geom) [m]; 0.10 lets the belly touch the "
+                          "mud", 0.0, 0.5)
+    mud_foot_depth_intact: float = _f(0.10,
+                                      "depth below the surface z = 0 at which a foot finds support in intact "
+                                      "(unyielded) mud, structure 1 [m]", 0.0, 0.5)
+    mud_foot_depth_liquid: float = _f(0.10,
+                                      "depth at which a foot finds support in fully liquefied mud, structure "
+                                      "0 [m]; below a foot's reach (> limb length), liquefied mud carries no "
+                                      "foot; equal to mud_foot_depth_intact: the mud never yields (course v2)",
+                                      0.0, 0.5)
+    mud_support_exponent: float = _f(1.0,
+                                     "shape p of the support depth against structure lambda: intact + "
+                                     "(liquid - intact) x (1 - lambda)^p [-]; p > 1 keeps partly broken-down "
+                                     "mud carrying a foot near the intact depth", 1.0, 10.0)
+    mud_critical_speed: float = _f(0.3,
+                                   "foot speed through the mud at which its structure breaks down as fast as "
+                                   "it heals [m/s] (the mud's critical shear rate times a foot radius)",
+                                   1e-3, 10.0)
+    mud_breakdown_exponent: float = _f(10.0,
+                                       "sharpness m of the breakdown: rate ~ (speed / critical speed)^m [-]",
+                                       1.0, 30.0)
+    mud_heal_time: float = _f(0.05,
+                              "time constant of the mud's structure: healing at rest, and breakdown at the "
+                              "critical speed [s]", 1e-3, 10.0)
     mud_drag_foot: float = _f(8000.0,
                               "mud resistance on a fully immersed foot, isotropic [N s / m] (a sticky clay: "
                               "Stokes drag of a 4 cm sphere in ~2e4 Pa s)", 0.0, 1e5)
@@ -362,6 +384,12 @@ def _cross_checks(cfg: Config) -> None:
     if t.mud_end <= t.mud_start:
         raise ConfigError(
             f"terrain.mud_end={t.mud_end!r}: must be greater than terrain.mud_start={t.mud_start!r}"
+        )
+    if t.mud_foot_depth_liquid < t.mud_foot_depth_intact:
+        raise ConfigError(
+            f"terrain.mud_foot_depth_liquid={t.mud_foot_depth_liquid!r}: must be at least "
+            f"terrain.mud_foot_depth_intact={t.mud_foot_depth_intact!r} (liquefied mud cannot carry a foot "
+            "higher than intact mud)"
         )
     limit = 1.0 / (s.sim_dt * SOLIMP_DMAX)
     if t.contact_damping > limit:

@@ -32,3 +32,5 @@ LIMB_OFFSET = 0.06
 """Lateral strut from the side of the girdle link to the limb axis [m]: widens the stance."""
 SOLIMP_DMAX = 0.95
 """Largest impedance d of the robot's contacts (solimp 0.9 0.95 0.001, MuJoCo's default)."""
+
+MUD_STATE_SIZE = 8  # mjx.Data.userdata per env: the mud under each foot (terrain.MUD_STATE_SIZE)

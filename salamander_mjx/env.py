@@ -402,15 +402,18 @@ class SalamanderEnv(Env):
 
     def physics_substep(self, tp: terrain.TerrainParams, data: mjx.Data, body_setpoints, limb_phase):
         """One physics substep after the CPG's: servo targets from the CPG's body setpoints [6] and limb
-        phases [4] (rad), terrain contact properties and mud forces from `data`, then `mjx.step`
-        (sim.backend=mjx) or C MuJoCo's `mj_step` (sim.backend=c, `cphysics`)."""
+        phases [4] (rad), the mud's state under each foot (`terrain.mud_state`, in `data.userdata`),
+        terrain contact properties and mud forces from `data`, then `mjx.step` (sim.backend=mjx) or
+        C MuJoCo's `mj_step` (sim.backend=c, `cphysics`)."""
         ctrl = self.servo_targets_from(body_setpoints, limb_phase, data.qpos)
-        data = data.replace(ctrl=ctrl, qfrc_applied=self.mud_forces(tp, data))
+        mud = terrain.mud_state(tp, data, self.idx, self.cfg.sim.sim_dt, C.FOOT_RADIUS)
+        data = data.replace(ctrl=ctrl, qfrc_applied=self.mud_forces(tp, data), userdata=mud)
         if self.c_physics is not None:
-            friction, margin = terrain.contact_properties(tp, data.geom_xpos[self.idx.contact_geoms, 1])
+            g = self.idx.contact_geoms
+            depth = terrain.contact_depths(tp, self.idx, mud)
+            friction, margin = terrain.contact_properties(tp, data.geom_xpos[g, 1], depth)
             return self.c_physics.step(data, friction, margin)
-        model = terrain.apply_to_model(self.mjx_model, tp, self.idx, data.geom_xpos)
-        return mjx.step(model, data)
+        return mjx.step(terrain.apply_to_model(self.mjx_model, tp, self.idx, data), data)
 
     def integrate(self, u, tp, data, cs, n: int):
         """`n` substeps; returns (data, cpg state)."""

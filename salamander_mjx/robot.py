@@ -81,6 +81,7 @@ def mjcf(cfg: Config) -> str:
 
     return f"""<mujoco model="salamander">
   <compiler angle="radian" autolimits="true"/>
+  <size nuserdata="{C.MUD_STATE_SIZE}"/>
   <option timestep="{s.sim_dt}" integrator="{integrator}" solver="{solver}"
           iterations="{s.iterations}" ls_iterations="{s.ls_iterations}" cone="{s.cone}">
     <flag eulerdamp="disable"/>

@@ -28,9 +28,13 @@ from flax import struct
 from mujoco import mjx
 
 from salamander_mjx.config import TerrainConfig
+from salamander_mjx import constants as C
 from salamander_mjx.constants import SOLIMP_DMAX
 
 FIELDS = tuple(TerrainConfig.__dataclass_fields__)
+DEPTH_FIELDS = ("mud_depth", "mud_foot_depth_intact", "mud_foot_depth_liquid")
+"""The support depths in mud (bellies, feet in intact and in liquefied mud): one value for all three
+is course v2's unyielding mud of that depth."""
 
 
 @struct.dataclass
@@ -48,6 +52,12 @@ class TerrainParams:
     contact_stiffness: jax.Array
     contact_damping: jax.Array
     mud_depth: jax.Array
+    mud_foot_depth_intact: jax.Array
+    mud_foot_depth_liquid: jax.Array
+    mud_support_exponent: jax.Array
+    mud_critical_speed: jax.Array
+    mud_breakdown_exponent: jax.Array
+    mud_heal_time: jax.Array
     mud_drag_foot: jax.Array
     mud_drag_normal: jax.Array
     mud_drag_tangential: jax.Array
@@ -91,29 +101,39 @@ def terrain_kind(tp: TerrainParams, y: jax.Array) -> jax.Array:
     return (mud_weight(tp, y) > 0.5).astype(jnp.int32)
 
 
-def contact_properties(tp: TerrainParams, y: jax.Array):
+def contact_properties(tp: TerrainParams, y: jax.Array, depth: jax.Array | None = None):
     """Friction [n, 3] and contact margin [n] (m, <= 0) of contact geoms at positions y [n] (m).
 
-    The margin -mud_depth s(y) lowers the firm surface under a geom to the mud's bottom."""
+    The margin -depth s(y) lowers the surface that carries a geom to where the mud supports it:
+    `depth` [n] (m) per geom, default `mud_depth` (a belly's; the robot's feet have their own,
+    `contact_depths`)."""
     s = mud_weight(tp, y)
     mu = (1.0 - s) * tp.ground_friction + s * tp.mud_friction
     friction = jnp.stack([mu, jnp.full_like(mu, 0.005), jnp.full_like(mu, 1e-4)], axis=-1)
-    return friction, -tp.mud_depth * s
+    return friction, -(tp.mud_depth if depth is None else depth) * s
 
 
-def apply_to_model(model, tp: TerrainParams, idx, geom_xpos: jax.Array):
+def contact_depths(tp: TerrainParams, idx, userdata: jax.Array) -> jax.Array:
+    """Support depth [n_contact] (m) of the robot's contact geoms in mud (`idx.contact_geoms`: the
+    bellies at `mud_depth`, then each foot's own from the mud state, `foot_support_depth`)."""
+    belly = jnp.broadcast_to(tp.mud_depth, (len(idx.belly_geoms),))
+    return jnp.concatenate([belly, foot_support_depth(tp, userdata)])
+
+
+def apply_to_model(model, tp: TerrainParams, idx, data):
     """`model` with the terrain's position-dependent contact properties for this env's pose:
     friction and margin of the robot's contact geoms (they have priority over the floor, so
-    their friction is the contact's; the margin adds to the floor's 0) from where each geom is.
+    their friction is the contact's; the margin adds to the floor's 0) from where each geom is
+    and, for the feet, the mud's state under them (`data.userdata`, `mud_state`).
 
     Args:
       model: mjx.Model (unbatched; call inside vmap).
       tp: this env's terrain.
       idx: robot.Indices.
-      geom_xpos: [ngeom, 3] geom positions (m).
+      data: mjx.Data: geom positions [ngeom, 3] (m) and the mud state.
     """
     g = idx.contact_geoms
-    friction, margin = contact_properties(tp, geom_xpos[g, 1])
+    friction, margin = contact_properties(tp, data.geom_xpos[g, 1], contact_depths(tp, idx, data.userdata))
     return model.replace(
         geom_friction=model.geom_friction.at[g].set(friction),
         geom_margin=model.geom_margin.at[g].set(margin),
@@ -193,3 +213,69 @@ def mud_forces(tp: TerrainParams, model, data, idx, sim_dt: float, link_radius: 
     Mv = jnp.sum(M * data.qvel[None, :], axis=1)
     z = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M + sim_dt * C), Mv)
     return -jnp.sum(C * z[None, :], axis=1)
+
+
+# ----- yielding mud under the feet ---------------------------------------------------------
+MUD_STATE_SIZE = C.MUD_STATE_SIZE
+"""Per-env mud state carried in `mjx.Data.userdata` [8] (zeros: undisturbed mud, so every reset
+of the physics state resets it): each foot's breakdown 1 - structure [4], then how far its
+support lies below the intact-structure depth [4] (m)."""
+
+
+def foot_support_depth(tp: TerrainParams, userdata: jax.Array) -> jax.Array:
+    """Depth below the surface [4] (m) at which each foot finds support, from the mud state."""
+    breakdown, excess = userdata[:4], userdata[4:8]
+    return _structure_depth(tp, breakdown) + excess
+
+
+def _structure_depth(tp: TerrainParams, breakdown: jax.Array) -> jax.Array:
+    """Support depth [m] of mud whose structure is 1 - breakdown: from intact to liquid as
+    breakdown^p (p `mud_support_exponent`)."""
+    shape = jnp.power(breakdown, tp.mud_support_exponent)
+    return tp.mud_foot_depth_intact + (tp.mud_foot_depth_liquid - tp.mud_foot_depth_intact) * shape
+
+
+def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float) -> jax.Array:
+    """The mud state [8] (`MUD_STATE_SIZE`) after one substep of h = sim_dt from `data.userdata`.
+
+    Thixotropic, yield-stress mud: each foot's structure lambda in (0, 1] heals at rest and breaks
+    down while the foot moves through the mud fast,
+
+        d lambda / dt = [(1 - lambda) - w (|u| / u_c)^m lambda] / tau,
+
+    with u the foot's velocity [m/s], w = s(y) x immersion, u_c `mud_critical_speed`, m
+    `mud_breakdown_exponent`, tau `mud_heal_time`; integrated exactly over the substep with u frozen
+    (unconditionally stable, lambda stays in [0, 1]). Intact mud (lambda = 1) carries a foot at
+    `mud_foot_depth_intact`, liquefied mud (lambda = 0) at `mud_foot_depth_liquid`, as (1 -
+    lambda)^p in between (`mud_support_exponent`). The support is a contact surface (`contact_properties`), so MuJoCo's solver carries a
+    static load on it exactly and resists sliding with Coulomb friction, as a yield stress does;
+    a foot kept fast keeps the mud liquid and sinks through it. Breaking down lowers the support at
+    once (the foot sinks onto it); healing raises it only up to the foot's lowest point (mud that
+    sets around a sunk foot holds it where it is; it never lifts it). With the two depths equal the
+    mud never yields and the support is `mud_foot_depth_intact` exactly (course v2).
+
+    Args:
+      tp: this env's terrain.
+      data: mjx.Data (after a step: kinematics and cdof of its positions; qvel current).
+      idx: robot.Indices.
+      sim_dt: simulation step h [s].
+      foot_radius: foot sphere radius a [m].
+    """
+    feet = idx.foot_geoms
+    pts = data.geom_xpos[feet]  # [4, 3]
+    chain = idx.point_chain[len(idx.belly_geoms) :]
+    J = point_jacobians(data.cdof, data.subtree_com, chain, idx.root_body, pts)  # [4, 3, nv]
+    u = jnp.sum(J * data.qvel[None, None, :], axis=-1)  # [4, 3] foot velocity through the mud
+    speed = jnp.sqrt(jnp.sum(u * u, axis=-1) + 1e-8)
+    w = mud_weight(tp, pts[:, 1]) * immersion(pts[:, 2], foot_radius)
+    breakdown, excess = data.userdata[:4], data.userdata[4:8]
+    lam = 1.0 - breakdown
+    rate = w * jnp.exp(jnp.clip(tp.mud_breakdown_exponent * jnp.log(speed / tp.mud_critical_speed), -60.0, 30.0))
+    lam_eq = 1.0 / (1.0 + rate)
+    lam_new = lam_eq + (lam - lam_eq) * jnp.exp(-(1.0 + rate) * sim_dt / tp.mud_heal_time)
+    breakdown_new = 1.0 - lam_new
+    old = _structure_depth(tp, breakdown) + excess
+    new = _structure_depth(tp, breakdown_new)
+    foot_bottom = foot_radius - pts[:, 2]  # depth of the foot's lowest point below the surface [m]
+    support = jnp.where(new >= old, new, jnp.maximum(new, jnp.minimum(old, foot_bottom)))
+    return jnp.concatenate([breakdown_new, support - new])

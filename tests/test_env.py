@@ -8,6 +8,7 @@ from brax import envs
 from mujoco import mjx
 
 import salamander_mjx as sm
+from salamander_mjx.terrain import DEPTH_FIELDS
 
 N = 4
 
@@ -29,8 +30,9 @@ def test_api_sizes_and_registration(small_env):
 
 def test_shapes_finite_and_four_mud_frictions_in_one_call(small_env, batched_step, batched_reset):
     mu = np.array([0.05, 0.3, 0.8, 1.5])
-    # Shallow mud (5 mm): the feet reach its bottom, where the friction acts, within the 0.5 s.
-    s = _reset(small_env, batched_reset, mud_friction=mu, mud_start=np.full(N, -10.0), mud_depth=0.005)
+    # Shallow, unyielding mud (5 mm): the feet reach its bottom, where the friction acts, within the 0.5 s.
+    shallow = {k: 0.005 for k in DEPTH_FIELDS}
+    s = _reset(small_env, batched_reset, mud_friction=mu, mud_start=np.full(N, -10.0), **shallow)
     a = _actions()
     for _ in range(25):
         s = batched_step(s, a)

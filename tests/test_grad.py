@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import salamander_mjx as sm
+from salamander_mjx.terrain import DEPTH_FIELDS
 from salamander_mjx import gradients
 
 N_STEPS = 10  # 0.1 s: contact is smooth enough over this horizon for gradients to match differences
@@ -26,9 +27,11 @@ def progress_fns():
             "task.reset_limb_jitter=0",
         ],
     )
-    # Shallow mud (5 mm): the feet stand on its bottom, where the mud friction acts, within 0.1 s
+    # Shallow, unyielding mud (5 mm, course v2's model): the feet stand on its bottom, where the mud friction acts, within 0.1 s
     # (in the default 10 cm mud the mud's resistance still carries them then).
-    f = gradients.mud_progress(cfg, N_STEPS * cfg.sim.ctrl_dt, mud_start=-10.0, mud_depth=0.005)
+    f = gradients.mud_progress(
+        cfg, N_STEPS * cfg.sim.ctrl_dt, mud_start=-10.0, **{k: 0.005 for k in DEPTH_FIELDS}
+    )
 
     def progress(params, mud_friction, mud_drag_foot):
         """Girdle progress [m] in 0.1 s of mud from the start line under fixed CPG params [26]."""
