@@ -9,7 +9,8 @@ PAPER_GROUND on firm ground and the row's gait in mud (the best fixed switch and
 are rows). N random starts (key i of PRNGKey(7), the same starts for every row), the config's
 control interval. It samples the actuators at the end of every control step that starts and ends
 in mud after --settle seconds and reports the speed in mud, the fraction of samples at the torque
-limit (body and limb servos), mean |torque| and the head link's height above the mud surface.
+limit (body and limb servos), mean |torque|, the head link's height above the mud surface and the
+mud's mean structure under the feet in it (1 intact, 0 liquefied: what carries or drops them).
 Overrides change the robot or the mud (e.g. `robot.limb_torque=12`). Writes
 <out>/servo_audit.csv and prints the table.
 """
@@ -89,6 +90,7 @@ def main(argv=None) -> int:
         "limb_torque",
         "body_torque",
         "root_height",
+        "foot_structure",
     )
     table = []
     for i, (name, _) in enumerate(rows):
@@ -111,13 +113,13 @@ def main(argv=None) -> int:
     )
     print(
         f"{'gait':24s} {'speed m/s':>14s} {'limb at limit':>13s} {'body at limit':>13s} "
-        f"{'|tau| limb':>10s} {'|tau| body':>10s} {'head z m':>9s}"
+        f"{'|tau| limb':>10s} {'|tau| body':>10s} {'head z m':>9s} {'mud lambda':>10s}"
     )
     for t in table:
         print(
             f"{t['gait']:24s} {t['mud_speed']:.4f}+-{t['speed_se']:.4f} {t['limb_saturated']:13.2f} "
             f"{t['body_saturated']:13.2f} {t['limb_torque']:10.2f} {t['body_torque']:10.2f} "
-            f"{t['root_height']:9.3f}"
+            f"{t['root_height']:9.3f} {t['foot_structure']:10.2f}"
         )
     print(f"wrote {out / 'servo_audit.csv'}")
     return 0

@@ -120,9 +120,12 @@ def trace(cfg: Config, controller, duration_s: float, **terrain_values) -> dict:
 
 class _ServoRecord(NamedTuple):
     root_z: int  # qpos index of the head link's height
+    feet: tuple  # geom ids of the feet
 
     def record(self, step):
         d = step.next.pipeline_state
+        below = d.geom_xpos[:, jnp.asarray(self.feet), 2] < constants.FOOT_RADIUS  # [N, 4] in the mud
+        structure = 1.0 - d.userdata[:, :4]  # the mud's structure under each foot (terrain.mud_state)
         return (
             d.actuator_force,
             env_lib.girdle_xy(step.next.obs)[:, 1] - env_lib.girdle_xy(step.state.obs)[:, 1],
@@ -131,6 +134,8 @@ class _ServoRecord(NamedTuple):
             & env_lib.in_mud(step.next.obs)
             & step.alive
             & ~(step.next.done > 0),
+            jnp.sum(jnp.where(below, structure, 0.0), axis=1),
+            jnp.sum(below, axis=1),
         )
 
 
@@ -154,7 +159,9 @@ def servo_load(
     (girdle midpoint along +y over the sampled steps), mud_time [s] (time sampled),
     body_saturated / limb_saturated (fraction of samples with |torque| >= 98 % of the group's
     limit, robot.body_torque / robot.limb_torque), body_torque / limb_torque (mean |torque|
-    [N m]), root_height (mean height of the head link's centre [m]; the mud surface is z = 0).
+    [N m]), root_height (mean height of the head link's centre [m]; the mud surface is z = 0),
+    foot_structure (mean structure lambda of the mud under the feet that are in it, 1 intact, 0
+    liquefied: `terrain.mud_state`).
     NaN where a run has no sample in mud.
     """
     ctrls = [
@@ -173,9 +180,9 @@ def servo_load(
         n_steps,
         keys=keys,
         terrain_params=tp,
-        record=_ServoRecord(int(env.idx.root_qpos) + 2).record,
+        record=_ServoRecord(int(env.idx.root_qpos) + 2, tuple(int(g) for g in env.idx.foot_geoms)).record,
     )
-    force, dy, z, mud = res.records  # [T, k n, ...]
+    force, dy, z, mud, structure_sum, feet_in = res.records  # [T, k n, ...]
     mask = mud.astype(bool) & (np.arange(n_steps) >= first)[:, None]
     count = mask.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -197,6 +204,11 @@ def servo_load(
             "body_torque": mean(np.abs(force[..., :n_body]).mean(axis=-1)),
             "limb_torque": mean(np.abs(force[..., n_body:]).mean(axis=-1)),
             "root_height": mean(z),
+            "foot_structure": np.where(
+                (feet_in * mask).sum(axis=0) > 0,
+                (structure_sum * mask).sum(axis=0) / (feet_in * mask).sum(axis=0),
+                np.nan,
+            ),
         }
     return {k: v.reshape(len(ctrls), n) for k, v in out.items()}
 

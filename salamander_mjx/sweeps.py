@@ -47,7 +47,13 @@ def check_grid(cfg: Config, grid: dict) -> dict:
     out = {}
     for name, values in grid.items():
         if name not in fields:
-            raise ValueError(f"sweep: unknown grid parameter {name!r}; allowed: {', '.join(fields)}")
+            raise ValueError(
+                f"sweep: unknown grid parameter {name!r}; allowed: {', '.join(terrain.PER_ENV_FIELDS)}"
+            )
+        try:
+            terrain.check_per_env([name])
+        except ValueError as e:
+            raise ValueError(f"sweep: {e}") from None
         try:
             v = np.asarray(values, dtype=np.float64)
         except (TypeError, ValueError):
@@ -81,6 +87,16 @@ def grid_points(cfg: Config, grid: dict) -> dict:
         raise ValueError(
             f"sweep: grid point {i} has mud_end={end[i]!r} <= mud_start={start[i]!r}; "
             "allowed: mud_end > mud_start at every point"
+        )
+    n = mesh[0].size
+    intact = pts.get("mud_foot_depth_intact", np.full(n, cfg.terrain.mud_foot_depth_intact))
+    liquid = pts.get("mud_foot_depth_liquid", np.full(n, cfg.terrain.mud_foot_depth_liquid))
+    bad = np.flatnonzero(liquid < intact)
+    if bad.size:
+        i = bad[0]
+        raise ValueError(
+            f"sweep: grid point {i} has mud_foot_depth_liquid={liquid[i]!r} < mud_foot_depth_intact="
+            f"{intact[i]!r}; allowed: mud_foot_depth_liquid >= mud_foot_depth_intact at every point"
         )
     return pts
 

@@ -32,6 +32,10 @@ from salamander_mjx import constants as C
 from salamander_mjx.constants import SOLIMP_DMAX
 
 FIELDS = tuple(TerrainConfig.__dataclass_fields__)
+BUILD_TIME_FIELDS = ("contact_stiffness", "contact_damping")
+"""Terrain fields read when the model is built (the contacts' solref): set them in the config;
+per-env values of them (a sweep, `batched`) are refused, since they would change nothing."""
+PER_ENV_FIELDS = tuple(f for f in FIELDS if f not in BUILD_TIME_FIELDS)
 DEPTH_FIELDS = ("mud_depth", "mud_foot_depth_intact", "mud_foot_depth_liquid")
 """The support depths in mud (bellies, feet in intact and in liquefied mud): one value for all three
 is course v2's unyielding mud of that depth."""
@@ -70,7 +74,10 @@ class TerrainParams:
         """Broadcast to [n] envs, replacing named fields by arrays [n] (or scalars)."""
         unknown = set(values) - set(FIELDS)
         if unknown:
-            raise ValueError(f"unknown terrain parameter(s) {sorted(unknown)}; allowed: {', '.join(FIELDS)}")
+            raise ValueError(
+                f"unknown terrain parameter(s) {sorted(unknown)}; allowed: {', '.join(PER_ENV_FIELDS)}"
+            )
+        check_per_env(values)
         out = {}
         for f in FIELDS:
             v = jnp.asarray(values.get(f, getattr(self, f)), jnp.float32)
@@ -78,6 +85,17 @@ class TerrainParams:
                 raise ValueError(f"terrain parameter {f}: shape {v.shape}, expected () or ({n},)")
             out[f] = jnp.broadcast_to(v, (n,))
         return TerrainParams(**out)
+
+
+def check_per_env(names) -> None:
+    """Refuse build-time terrain fields given per env (ValueError naming the field and the way)."""
+    fixed = [n for n in names if n in BUILD_TIME_FIELDS]
+    if fixed:
+        raise ValueError(
+            f"terrain parameter {fixed[0]} is read when the model is built (the contacts' solref), not "
+            f"per env: set terrain.{fixed[0]}=... in the config instead; per-env parameters: "
+            f"{', '.join(PER_ENV_FIELDS)}"
+        )
 
 
 def max_stable_damping(sim_dt: float, dmax: float = SOLIMP_DMAX) -> float:

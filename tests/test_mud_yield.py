@@ -165,3 +165,14 @@ def test_a_robot_standing_in_intact_mud_is_carried_by_its_feet_and_does_not_cree
     support = np.asarray(jax.vmap(terrain.foot_support_depth)(tp, s.pipeline_state.userdata))
     np.testing.assert_allclose(support, 0.03, atol=1e-6)
     assert np.all(np.asarray(s.info["bad_state"]) == 0)
+
+
+def test_per_env_terrain_refuses_build_time_fields():
+    """contact_stiffness and contact_damping are the contacts' solref, fixed when the model is
+    built: per-env values would silently change nothing, so they are refused with the way to set
+    them (the sweep's own check: tests/test_sweep.py)."""
+    base = terrain.TerrainParams.from_config(sm.Config().terrain)
+    with pytest.raises(ValueError, match=r"contact_damping is read when the model is built.*terrain.contact_damping="):
+        base.batched(2, contact_damping=[50.0, 100.0])
+    assert set(terrain.PER_ENV_FIELDS) | set(terrain.BUILD_TIME_FIELDS) == set(terrain.FIELDS)
+    assert base.batched(2, mud_heal_time=[0.05, 0.1]).mud_heal_time.shape == (2,)
