@@ -85,7 +85,7 @@ def grid_points(cfg: Config, grid: dict) -> dict:
     if bad.size:
         i = bad[0]
         raise ValueError(
-            f"sweep: grid point {i} has mud_end={end[i]!r} <= mud_start={start[i]!r}; "
+            f"sweep: grid point {i} has mud_end={float(end[i])!r} <= mud_start={float(start[i])!r}; "
             "allowed: mud_end > mud_start at every point"
         )
     n = mesh[0].size
@@ -95,8 +95,8 @@ def grid_points(cfg: Config, grid: dict) -> dict:
     if bad.size:
         i = bad[0]
         raise ValueError(
-            f"sweep: grid point {i} has mud_foot_depth_liquid={liquid[i]!r} < mud_foot_depth_intact="
-            f"{intact[i]!r}; allowed: mud_foot_depth_liquid >= mud_foot_depth_intact at every point"
+            f"sweep: grid point {i} has mud_foot_depth_liquid={float(liquid[i])!r} < mud_foot_depth_intact="
+            f"{float(intact[i])!r}; allowed: mud_foot_depth_liquid >= mud_foot_depth_intact at every point"
         )
     return pts
 
