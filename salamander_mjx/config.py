@@ -135,7 +135,8 @@ class TerrainConfig:
     mud_foot_depth_liquid: float = _f(0.10,
                                       "depth at which a foot finds support in fully liquefied mud, structure "
                                       "0 [m]; below a foot's reach (> limb length), liquefied mud carries no "
-                                      "foot; equal to mud_foot_depth_intact: the mud never yields (course v2)",
+                                      "foot; equal to mud_foot_depth_intact: the mud never yields (course "
+                                      "v2)",
                                       0.0, 0.5)
     mud_support_exponent: float = _f(1.0,
                                      "shape p of the support depth against structure lambda: intact + "

@@ -265,7 +265,8 @@ def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float) -
     `mud_breakdown_exponent`, tau `mud_heal_time`; integrated exactly over the substep with u frozen
     (unconditionally stable, lambda stays in [0, 1]). Intact mud (lambda = 1) carries a foot at
     `mud_foot_depth_intact`, liquefied mud (lambda = 0) at `mud_foot_depth_liquid`, as (1 -
-    lambda)^p in between (`mud_support_exponent`). The support is a contact surface (`contact_properties`), so MuJoCo's solver carries a
+    lambda)^p in between (`mud_support_exponent`). The support is a contact surface
+    (`contact_properties`), so MuJoCo's solver carries a
     static load on it exactly and resists sliding with Coulomb friction, as a yield stress does;
     a foot kept fast keeps the mud liquid and sinks through it. Breaking down lowers the support at
     once (the foot sinks onto it); healing raises it only up to the foot's lowest point (mud that
@@ -288,7 +289,8 @@ def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float) -
     w = mud_weight(tp, pts[:, 1]) * immersion(pts[:, 2], foot_radius)
     breakdown, excess = data.userdata[:4], data.userdata[4:8]
     lam = 1.0 - breakdown
-    rate = w * jnp.exp(jnp.clip(tp.mud_breakdown_exponent * jnp.log(speed / tp.mud_critical_speed), -60.0, 30.0))
+    log_rate = jnp.clip(tp.mud_breakdown_exponent * jnp.log(speed / tp.mud_critical_speed), -60.0, 30.0)
+    rate = w * jnp.exp(log_rate)
     lam_eq = 1.0 / (1.0 + rate)
     lam_new = lam_eq + (lam - lam_eq) * jnp.exp(-(1.0 + rate) * sim_dt / tp.mud_heal_time)
     breakdown_new = 1.0 - lam_new

@@ -27,8 +27,8 @@ def progress_fns():
             "task.reset_limb_jitter=0",
         ],
     )
-    # Shallow, unyielding mud (5 mm, course v2's model): the feet stand on its bottom, where the mud friction acts, within 0.1 s
-    # (in the default 10 cm mud the mud's resistance still carries them then).
+    # Shallow, unyielding mud (5 mm, course v2's model): the feet stand on its bottom, where the mud
+    # friction acts, within 0.1 s (in the default 10 cm mud the mud's resistance still carries them).
     f = gradients.mud_progress(
         cfg, N_STEPS * cfg.sim.ctrl_dt, mud_start=-10.0, **{k: 0.005 for k in DEPTH_FIELDS}
     )

@@ -136,7 +136,9 @@ def test_the_structure_law_is_bounded_and_finite_at_extreme_speeds():
 
 def test_liquid_depth_above_intact_depth_is_refused():
     with pytest.raises(ConfigError, match=r"terrain.mud_foot_depth_liquid=0.02: must be at least"):
-        sm.load_config("default", ["terrain.mud_foot_depth_intact=0.05", "terrain.mud_foot_depth_liquid=0.02"])
+        sm.load_config(
+            "default", ["terrain.mud_foot_depth_intact=0.05", "terrain.mud_foot_depth_liquid=0.02"]
+        )
 
 
 def test_a_robot_standing_in_intact_mud_is_carried_by_its_feet_and_does_not_creep(
@@ -172,7 +174,8 @@ def test_per_env_terrain_refuses_build_time_fields():
     built: per-env values would silently change nothing, so they are refused with the way to set
     them (the sweep's own check: tests/test_sweep.py)."""
     base = terrain.TerrainParams.from_config(sm.Config().terrain)
-    with pytest.raises(ValueError, match=r"contact_damping is read when the model is built.*terrain.contact_damping="):
+    refused = r"contact_damping is read when the model is built.*terrain.contact_damping="
+    with pytest.raises(ValueError, match=refused):
         base.batched(2, contact_damping=[50.0, 100.0])
     assert set(terrain.PER_ENV_FIELDS) | set(terrain.BUILD_TIME_FIELDS) == set(terrain.FIELDS)
     assert base.batched(2, mud_heal_time=[0.05, 0.1]).mud_heal_time.shape == (2,)

@@ -94,7 +94,10 @@ def test_policy_with_constant_output_equals_fixed_gait(small_cfg, grid_df):
         ({"mud_friction": [0.1, float("nan")]}, ["mud_friction", "nan"]),
         ({"mud_start": [1.0, 7.0]}, ["mud_end", "mud_start"]),
         # read when the model is built: a sweep of it would return identical rows
-        ({"contact_stiffness": [1000.0, 4000.0]}, ["contact_stiffness", "built", "terrain.contact_stiffness="]),
+        (
+            {"contact_stiffness": [1000.0, 4000.0]},
+            ["contact_stiffness", "built", "terrain.contact_stiffness="],
+        ),
         (
             {"mud_foot_depth_intact": [0.03, 0.2], "mud_foot_depth_liquid": [0.1]},
             ["grid point 1", "mud_foot_depth_liquid=0.1", "mud_foot_depth_intact=0.2"],
