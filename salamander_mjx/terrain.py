@@ -256,7 +256,7 @@ def _structure_depth(tp: TerrainParams, breakdown: jax.Array) -> jax.Array:
 def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float) -> jax.Array:
     """The mud state [8] (`MUD_STATE_SIZE`) after one substep of h = sim_dt from `data.userdata`.
 
-    Thixotropic, yield-stress mud: each foot's structure lambda in (0, 1] heals at rest and breaks
+    Thixotropic, yield-stress mud: each foot's structure lambda in [0, 1] heals at rest and breaks
     down while the foot moves through the mud fast,
 
         d lambda / dt = [(1 - lambda) - w (|u| / u_c)^m lambda] / tau,
@@ -266,12 +266,12 @@ def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float) -
     (unconditionally stable, lambda stays in [0, 1]). Intact mud (lambda = 1) carries a foot at
     `mud_foot_depth_intact`, liquefied mud (lambda = 0) at `mud_foot_depth_liquid`, as (1 -
     lambda)^p in between (`mud_support_exponent`). The support is a contact surface
-    (`contact_properties`), so MuJoCo's solver carries a
-    static load on it exactly and resists sliding with Coulomb friction, as a yield stress does;
+    (`contact_properties`), so MuJoCo's solver carries a static load on it exactly and resists
+    sliding with Coulomb friction, as a yield stress does;
     a foot kept fast keeps the mud liquid and sinks through it. Breaking down lowers the support at
     once (the foot sinks onto it); healing raises it only up to the foot's lowest point (mud that
-    sets around a sunk foot holds it where it is; it never lifts it). With the two depths equal the
-    mud never yields and the support is `mud_foot_depth_intact` exactly (course v2).
+    sets around a sunk foot holds it where it is; it never lifts it). With the intact and liquid
+    depths equal the mud never yields and the support is `mud_foot_depth_intact` exactly (course v2).
 
     Args:
       tp: this env's terrain.
@@ -286,7 +286,8 @@ def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float) -
     J = point_jacobians(data.cdof, data.subtree_com, chain, idx.root_body, pts)  # [4, 3, nv]
     u = jnp.sum(J * data.qvel[None, None, :], axis=-1)  # [4, 3] foot velocity through the mud
     speed = jnp.sqrt(jnp.sum(u * u, axis=-1) + 1e-8)
-    w = mud_weight(tp, pts[:, 1]) * immersion(pts[:, 2], foot_radius)
+    blend = mud_weight(tp, pts[:, 1])
+    w = blend * immersion(pts[:, 2], foot_radius)
     breakdown, excess = data.userdata[:4], data.userdata[4:8]
     lam = 1.0 - breakdown
     log_rate = jnp.clip(tp.mud_breakdown_exponent * jnp.log(speed / tp.mud_critical_speed), -60.0, 30.0)
@@ -297,5 +298,8 @@ def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float) -
     old = _structure_depth(tp, breakdown) + excess
     new = _structure_depth(tp, breakdown_new)
     foot_bottom = foot_radius - pts[:, 2]  # depth of the foot's lowest point below the surface [m]
-    support = jnp.where(new >= old, new, jnp.maximum(new, jnp.minimum(old, foot_bottom)))
+    # The surface that carries the foot lies at support x s(y) (`contact_properties`): healing may
+    # raise it to the foot's lowest point, not above it (in the ground-to-mud transition too).
+    highest = foot_bottom / jnp.maximum(blend, 1e-6)
+    support = jnp.where(new >= old, new, jnp.maximum(new, jnp.minimum(old, highest)))
     return jnp.concatenate([breakdown_new, support - new])

@@ -100,6 +100,20 @@ def test_healing_sets_the_mud_around_a_sunk_foot_and_never_lifts_it():
     np.testing.assert_allclose(_structure(one), expect, rtol=1e-4)
 
 
+def test_healing_in_the_ground_to_mud_transition_does_not_lift_a_foot_either():
+    """At the mud's edge (s(y) = 1/2) the carrying surface lies at support x s(y): after healing it
+    is at the sunk foot's lowest point (6 cm), not above it (a support of 6 cm would put it at 3 cm
+    and push the foot up by 3 cm)."""
+    tp = _tp(**V3)
+    edge = float(tp.mud_start)
+    s = float(terrain.mud_weight(tp, jnp.float32(edge)))
+    assert abs(s - 0.5) < 1e-6
+    ud = _run(tp, A - 0.03, [0.0, -0.9, 0.0], 0.2, y=edge)
+    healed = _run(tp, A - 0.06, [0.0, 0.0, 0.0], 0.5, ud, y=edge)
+    surface = np.asarray(terrain.foot_support_depth(tp, healed)) * s  # depth of the carrying surface
+    np.testing.assert_allclose(surface, 0.06, atol=1e-5)
+
+
 def test_a_foot_on_firm_ground_or_above_the_mud_breaks_nothing_down():
     tp = _tp(**V3)
     ground = _run(tp, A - 0.03, [0.0, -0.9, 0.0], 0.2, y=-20.0)  # 10 m before the mud
