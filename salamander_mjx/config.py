@@ -114,7 +114,9 @@ class TerrainConfig:
     mud_end: float = _f(6.0,
                         "distance from the start line where mud ends [m] (past the target)", -1000.0, 1000.0)
     transition_width: float = _f(0.1,
-                                 "length scale of the smooth ground-to-mud blend [m]", 0.0, 5.0, lo_open=True)
+                                 "length scale w of the smooth ground-to-mud blend [m]: its steepest slope is 1 / (4 w) (as a "
+                                 "logistic of scale w) and it spans 7.5 w (+-0.375 m at 0.1) about each edge; beyond "
+                                 "that the mud has exactly no effect (docs/terrain.md)", 0.0, 5.0, lo_open=True)
     ground_friction: float = _f(1.0, "Coulomb friction coefficient on firm ground [-]", 0.0, 5.0)
     mud_friction: float = _f(0.3, "Coulomb friction coefficient in mud [-]", 0.0, 5.0)
     contact_stiffness: float = _f(2500.0,

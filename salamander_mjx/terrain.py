@@ -15,7 +15,8 @@ three pieces of physics (docs/terrain.md), each a smooth function of where a rob
       links anisotropic (across a link > along it). The forces act on the parts from outside
       (summed into the generalized force `qfrc_applied` = sum_i J_i^T F_i) and are the
       backward-Euler drag law over one step, so they are stable for any D at the step h.
-The blend weight s(y) is a product of two sigmoids along +y. All parameters are arrays in
+The blend weight s(y) is a product of two smooth ramps along +y with compact support (`mud_weight`:
+exactly 0 on firm ground away from the mud). All parameters are arrays in
 `TerrainParams` and may differ per env inside one jitted call.
 """
 
@@ -108,10 +109,28 @@ def max_stable_damping(sim_dt: float, dmax: float = SOLIMP_DMAX) -> float:
     return 1.0 / (sim_dt * dmax)
 
 
+RAMP_WIDTHS = 7.5
+"""The ground-to-mud ramp spans RAMP_WIDTHS x `transition_width` (centred on the edge): the
+quintic ramp's steepest slope, 15 / (8 x 7.5 w) = 1 / (4 w), is that of a logistic of scale w."""
+
+
+def edge_ramp(x: jax.Array) -> jax.Array:
+    """Quintic smootherstep of x [-]: 0 for x <= 0, 1 for x >= 1, 6x^5 - 15x^4 + 10x^3 between
+    (C2: value, slope and curvature continuous; exactly 0 and 1 outside the ramp)."""
+    x = jnp.clip(x, 0.0, 1.0)
+    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+
+
 def mud_weight(tp: TerrainParams, y: jax.Array) -> jax.Array:
-    """How much of the mud's properties apply at course position y [m]: 0 ground, 1 mud."""
-    w = tp.transition_width
-    return jax.nn.sigmoid((y - tp.mud_start) / w) * jax.nn.sigmoid((tp.mud_end - y) / w)
+    """How much of the mud's properties apply at course position y [m]: 0 ground, 1 mud.
+
+    A product of two quintic ramps (`edge_ramp`), each RAMP_WIDTHS x `transition_width` wide and
+    centred on `mud_start` and `mud_end` (0.5 there), with compact support: exactly 0 farther than
+    3.75 w outside the mud and exactly 1 farther than that inside it, so a property of mud the robot
+    has not reached cannot change its motion by a single bit (a logistic blend never reaches 0:
+    its 1e-9 of mud margin and drag on firm ground moved PAPER_GROUND's progress)."""
+    span = RAMP_WIDTHS * tp.transition_width
+    return edge_ramp((y - tp.mud_start) / span + 0.5) * edge_ramp((tp.mud_end - y) / span + 0.5)
 
 
 def terrain_kind(tp: TerrainParams, y: jax.Array) -> jax.Array:

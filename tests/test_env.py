@@ -206,11 +206,46 @@ def test_terrain_properties_change_smoothly_along_course(small_env):
     fr, margin = sm.terrain.contact_properties(tp, y)
     jumps = np.abs(np.diff(np.asarray(fr[:, 0])))
     assert jumps.max() < 0.01  # no step in friction over 1 mm
-    steepest = float(tp.mud_depth / (4 * tp.transition_width)) * 1e-3  # the sigmoid's slope x 1 mm
+    steepest = float(tp.mud_depth / (4 * tp.transition_width)) * 1e-3  # the blend's steepest slope x 1 mm
     assert np.abs(np.diff(np.asarray(margin))).max() < 1.01 * steepest  # no step in the bottom
     assert float(fr[0, 0]) > 0.99 and abs(float(fr[-1, 0]) - 0.3) < 1e-3
     assert abs(float(margin[0])) < 1e-5  # firm ground at the surface
     np.testing.assert_allclose(float(margin[-1]), -tp.mud_depth, rtol=1e-3)  # the mud's bottom
+
+
+def test_mud_the_robot_has_not_reached_has_no_effect(small_env, batched_step, batched_reset):
+    """The blend has compact support: the ramp into the mud begins 0.3 m ahead of the
+    robot's foremost part, and four very different muds beyond it (env 0 the default; 1 another friction;
+    2 deeper, draggier mud; 3 yielding mud) leave 0.5 s of walking bitwise the same. A logistic blend
+    (never exactly 0) fails this."""
+    g = small_env.idx.contact_geoms
+    s0 = _reset(small_env, batched_reset)
+    radius = small_env.mj_model.geom_size[g, 0]
+    front = float((np.asarray(s0.pipeline_state.geom_xpos[0, g, 1]) + radius).max())
+    w = small_env.cfg.terrain.transition_width
+    ramp = front + 0.3  # where the ramp begins: 0.3 m ahead of the robot's foremost point at the start
+    start = np.full(N, ramp + sm.terrain.RAMP_WIDTHS * w / 2)
+    s = _reset(
+        small_env, batched_reset, mud_start=start,
+        mud_friction=np.array([0.3, 1.5, 0.3, 0.05]),
+        mud_depth=np.array([0.10, 0.10, 0.30, 0.01]),
+        mud_drag_foot=np.array([8000.0, 8000.0, 80000.0, 2.0]),
+        mud_drag_normal=np.array([450.0, 450.0, 4500.0, 450.0]),
+        mud_foot_depth_intact=np.array([0.10, 0.10, 0.30, 0.03]),
+        mud_foot_depth_liquid=np.array([0.10, 0.10, 0.30, 0.25]),
+    )
+    reach = -np.inf
+    for _ in range(25):
+        s = batched_step(s, _actions())
+        y = np.asarray(s.pipeline_state.geom_xpos[:, g, 1]) + radius
+        reach = max(reach, float(y.max()))
+    assert reach < ramp, (reach, ramp)  # the premise: no part entered the ramp
+    q = np.asarray(s.pipeline_state.qpos)
+    v = np.asarray(s.pipeline_state.qvel)
+    for i in range(1, N):
+        np.testing.assert_array_equal(q[i], q[0], err_msg=f"env {i}")
+        np.testing.assert_array_equal(v[i], v[0], err_msg=f"env {i}")
+    assert float(q[0, 1]) > float(np.asarray(s0.pipeline_state.qpos[0, 1])) + 0.01  # it walked
 
 
 def test_sinkage_is_deeper_in_mud(small_env, batched_step, batched_reset):
