@@ -4,6 +4,7 @@ rhythm(params, drives)       intrinsic frequency [Hz] and amplitude of body and 
 phase_lags(params, ...)      steady-state phase lag between neighbouring body oscillators [rad]
 trace(cfg, controller, ...)  one recorded rollout: joints, link positions, CPG parameters, terrain
 servo_load(cfg, ctrls, ...)  in mud: speed, servo torque and how often it sits at its limit
+perturbation_growth(cfg, ...) how fast a tiny change of the start pose grows under a fixed gait
 load_run(run_dir)            a training run's config, metrics, episodes, eval (`rundir.load_run`)
 train_run(out, ...)          train a preset (e.g. smoke) into `out` in this process (`training.train_run`)
 """
@@ -215,3 +216,57 @@ def servo_load(
 
 load_run = rundir.load_run
 train_run = training.train_run
+
+
+def perturbation_growth(
+    cfg: Config, params, duration_s: float = 5.0, eps: float = 1e-6, **terrain_values
+) -> dict:
+    """How fast a tiny perturbation of the start state grows under one fixed gait.
+
+    A reference env and 12 copies of it, each with one body joint's start angle moved by +eps or
+    -eps [rad], walk `params` [26] from the same start (one reset key) for `duration_s` [s], in one
+    batch. The divergence of each copy from the reference is recorded after every control step
+    (choose `sim.ctrl_dt` for the time resolution; a fixed gait's physics does not depend on it).
+
+    Returns dict: time [T] (s), divergence [12, T] (max |qpos - qpos_ref| over the generalized
+    coordinates, m or rad), progress [13] (girdle-midpoint y gained, m; reference first),
+    progress_spread (max - min of progress over all 13, relative to the reference's |progress|),
+    growth_per_s (log10 of the median divergence's growth per second, fitted over the time before
+    it first exceeds 1e-3, or over the whole run if it never does; NaN if it is flat at rounding).
+    """
+    env = rollout.env_for(cfg)
+    joints = np.arange(len(constants.BODY_JOINT_NAMES))
+    n = 1 + 2 * len(joints)
+    tp = terrain.TerrainParams.from_config(cfg.terrain).batched(n, **terrain_values)
+    s = jax.jit(jax.vmap(env.reset))(jnp.broadcast_to(jax.random.PRNGKey(0), (n, 2)), tp)
+    q0 = s.pipeline_state.qpos
+    adr = env.idx.body_qpos
+    delta = np.zeros(q0.shape, np.float32)
+    for k in joints:
+        delta[1 + 2 * k, adr[k]], delta[2 + 2 * k, adr[k]] = eps, -eps
+    s = s.replace(pipeline_state=s.pipeline_state.replace(qpos=q0 + delta))
+    action = jnp.broadcast_to(cpg.to_action(jnp.asarray(params, jnp.float32)), (n, cpg.N_PARAMS))
+    n_steps = rollout.n_steps_for(env, duration_s)
+
+    def body(state, _):
+        nxt = env.step_batch(state, action)
+        return nxt, nxt.pipeline_state.qpos
+
+    y0 = env_lib.girdle_y(s.obs)
+    last, qs = jax.jit(lambda s0: jax.lax.scan(body, s0, None, length=n_steps))(s)
+    qs = np.asarray(qs)  # [T, n, nq]
+    div = np.abs(qs[:, 1:] - qs[:, :1]).max(axis=-1).T  # [12, T]
+    progress = np.asarray(env_lib.girdle_y(last.obs) - y0)
+    t = np.arange(1, n_steps + 1) * env.dt
+    med = np.median(div, axis=0)
+    above = np.nonzero(med > 1e-3)[0]
+    stop = above[0] if len(above) else len(t)
+    ok = med[:stop] > 0
+    fit = np.polyfit(t[:stop][ok], np.log10(med[:stop][ok]), 1)[0] if ok.sum() >= 2 else np.nan
+    return {
+        "time": t,
+        "divergence": div,
+        "progress": progress,
+        "progress_spread": float(np.ptp(progress) / max(abs(float(progress[0])), 1e-9)),
+        "growth_per_s": float(fit),
+    }

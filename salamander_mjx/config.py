@@ -51,9 +51,12 @@ class SimConfig:
     ls_iterations: int = _f(4,
                             "solver line-search iterations (fewer did not change the gait, more cost time)",
                             1, 100)
-    integrator: str = _f("implicitfast",
-                         "MuJoCo integrator; implicitfast integrates the joint damping implicitly "
-                         "(stable at large mud damping)", choices=("implicitfast", "euler"))
+    integrator: str = _f("euler",
+                         "MuJoCo integrator. euler: semi-implicit (joint damping implicit, the servos' kv "
+                         "explicit: dt kv / I <= ~0.4 here, stable at 5 ms); under implicitfast at 2 solver "
+                         "iterations a 1e-6 rad start perturbation grows ~1000x in a second and MJX and C "
+                         "disagree (docs/performance.md). The mud's drag is implicit in the env either way",
+                         choices=("implicitfast", "euler"))
     backend: str = _f("mjx", "physics stepping: mjx (MJX in JAX: differentiable, runs on accelerators) or c "
                       "(C MuJoCo's batched stepping through a JAX callback: faster on a CPU, no jax.grad; "
                       "docs/performance.md)", choices=("mjx", "c"))
@@ -113,10 +116,11 @@ class TerrainConfig:
                           "paper's course", -1000.0, 1000.0)
     mud_end: float = _f(6.0,
                         "distance from the start line where mud ends [m] (past the target)", -1000.0, 1000.0)
-    transition_width: float = _f(0.1,
-                                 "length scale w of the smooth ground-to-mud blend [m]: its steepest slope is 1 / (4 w) (as a "
-                                 "logistic of scale w) and it spans 7.5 w (+-0.375 m at 0.1) about each edge; beyond "
-                                 "that the mud has exactly no effect (docs/terrain.md)", 0.0, 5.0, lo_open=True)
+    transition_width: float = _f(
+        0.1,
+        "length scale w of the smooth ground-to-mud blend [m]: its steepest slope is 1 / (4 w) (as a "
+        "logistic of scale w) and it spans 7.5 w (+-0.375 m at 0.1) about each edge; beyond that the "
+        "mud has exactly no effect (docs/terrain.md)", 0.0, 5.0, lo_open=True)
     ground_friction: float = _f(1.0, "Coulomb friction coefficient on firm ground [-]", 0.0, 5.0)
     mud_friction: float = _f(0.3, "Coulomb friction coefficient in mud [-]", 0.0, 5.0)
     contact_stiffness: float = _f(2500.0,

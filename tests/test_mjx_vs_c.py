@@ -20,16 +20,19 @@ _QVEL_TOL = 2e-2  # [m/s, rad/s]
 
 
 @pytest.fixture(scope="module")
-def setup():
-    # Torque limits raised so that servos rarely saturate (see _saturated); in default mud the limb
-    # servos sit at their limit most of the time, which is the stall this project models.
-    cfg = sm.load_config(
-        "default",
-        ["sim.iterations=50", "sim.ls_iterations=50", "robot.limb_torque=100", "robot.body_torque=100"],
-    )
-    env = sm.make_env(cfg)
-    step = jax.jit(mjx.step)
-    return cfg, env, step
+def step():
+    return jax.jit(mjx.step)
+
+
+def _setup(limits: str):
+    """The default config at converged solves; limits "raised": torque limits of 100 N m, so that
+    servos rarely saturate (needed only under implicitfast, see `_saturated`); "default": the
+    config's limits, at which the limb servos sit at their limit much of the time in mud."""
+    over = ["sim.iterations=50", "sim.ls_iterations=50"]
+    if limits == "raised":
+        over += ["robot.limb_torque=100", "robot.body_torque=100"]
+    cfg = sm.load_config("default", over)
+    return cfg, sm.make_env(cfg)
 
 
 def _terrain_model(env, tp, m, d):
@@ -47,16 +50,18 @@ def _mud_forces(env, tp, m, d):
 
 
 def _saturated(m, d) -> bool:
-    """Whether a servo is at its torque limit. C MuJoCo's implicitfast drops the kv term of a
-    clamped actuator from the implicit damping, MJX 3.17 does not: one-step qvel then differs
-    by up to ~0.1 rad/s on that joint (measured), so such states are not compared here."""
+    """Whether a servo is at its torque limit. Under implicitfast, C MuJoCo drops the kv term of a
+    clamped actuator from the implicit damping and MJX 3.17 does not: one-step qvel then differs
+    by up to ~0.1 rad/s on that joint (measured). Under Euler (the default) kv is explicit in both,
+    and saturated states are compared too."""
     mujoco.mj_forward(m, d)
     return bool(np.any(np.abs(d.actuator_force) >= m.actuator_forcerange[:, 1] - 1e-9))
 
 
-@pytest.mark.parametrize("surface", ["ground", "mud"])
-def test_one_step_matches_c(setup, surface):
-    cfg, env, step = setup
+@pytest.mark.parametrize("surface, limits", [("ground", "raised"), ("mud", "raised"), ("mud", "default")])
+def test_one_step_matches_c(step, surface, limits):
+    cfg, env = _setup(limits)
+    assert cfg.sim.integrator == "euler" or limits == "raised"
     start = 100.0 if surface == "ground" else -100.0
     tp = jax.tree.map(
         lambda x: x[0], terrain.TerrainParams.from_config(cfg.terrain).batched(1, mud_start=start)
@@ -65,14 +70,16 @@ def test_one_step_matches_c(setup, surface):
     d = mujoco.MjData(m)
     t, sp = sm.cpg.simulate(sm.cpg.PAPER_GROUND, 2.5, cfg.sim.sim_dt, cfg.cpg)
     mujoco.mj_forward(m, d)
-    worst_q, worst_v, n_checked = 0.0, 0.0, 0
+    worst_q, worst_v, n_checked, n_saturated = 0.0, 0.0, 0, 0
     for k in range(len(t) - 1):
         q = d.qpos[env.idx.limb_qpos]
         lag = np.asarray(sm.env.limb_lag(jnp.asarray(np.mod(sp[k + 1, 6:], 2 * np.pi)), jnp.asarray(q)))
         d.ctrl[:] = np.concatenate([sp[k + 1, :6], q + np.maximum(lag, 0.0)])
         _terrain_model(env, tp, m, d)
         d.qfrc_applied[:] = _mud_forces(env, tp, m, d)
-        if k % 25 == 0 and k > 0 and not _saturated(m, d):
+        saturated = k % 25 == 0 and _saturated(m, d)
+        n_saturated += saturated
+        if k % 25 == 0 and k > 0 and (limits == "default" or not saturated):
             mx = mjx.put_model(m)
             dx = mjx.make_data(mx).replace(
                 qpos=jnp.asarray(d.qpos, jnp.float32),
@@ -89,6 +96,8 @@ def test_one_step_matches_c(setup, surface):
         else:
             mujoco.mj_step(m, d)
     assert n_checked >= 12, n_checked
+    if limits == "default":
+        assert n_saturated >= 3, n_saturated  # the premise: states at the torque limit were compared
     assert np.all(np.isfinite(d.qpos))
     assert worst_q < _QPOS_TOL, (surface, worst_q, worst_v)
     assert worst_v < _QVEL_TOL, (surface, worst_q, worst_v)

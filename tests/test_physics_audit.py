@@ -15,7 +15,10 @@ from experiments import physics_audit
         (["--variants", "gpu:euler:2"], "sim.backend='gpu'"),
         (["--variants", "mjx:rk4:2"], "sim.integrator='rk4'"),
         (["--variants", "mjx:euler:0"], "sim.iterations"),
+        (["--variants", "mjx:euler:2:fast"], "SIM_DT 'fast' is not a positive time"),
+        (["--variants", "mjx:euler:2:0.5"], "sim.sim_dt"),
         (["--episodes", "0"], "--episodes is 0"),
+        (["--perturbation", "0"], "--perturbation is 0.0"),
     ],
 )
 def test_bad_input_is_refused_naming_it(argv, needle, capsys, tmp_path):
