@@ -2,6 +2,7 @@
 
     python -m experiments.open_loop [--config NAME] [--out DIR] [--duration S] [key=value ...]
     python -m experiments.open_loop --starts N [--seed S] [--config NAME] [--out DIR] [key=value ...]
+    python -m experiments.open_loop --random-gaits N [--seed S] [--duration S] [--config NAME] [--out DIR] ...
 
 Everything runs as one batched, jitted MJX call. Without --starts: one rollout per gait and
 surface from the deterministic start (task.reset_phase_noise=0, task.reset_limb_jitter=0 unless
@@ -11,6 +12,11 @@ each (the config's reset noise; start i from key i of PRNGKey(seed), the same st
 row), reporting medians and 10-90 % ranges of progress, speed and |heading|, and the fractions
 upside down and reset; writes <out>/starts_summary.csv, starts.csv and starts_spread.png.
 Either way it prints a table and the simulation-core acceptance checks (measured, pass/fail).
+With --random-gaits N: N CPG parameter vectors drawn uniformly over the action ranges (what an
+exploring learner sends), each walking the config's course from its own random start for --duration
+(default: the episode length), counting the runs with a NaN, with an explosion-guard reset, and
+upside down at some control step; writes <out>/random_gaits.json (every gait's parameters and
+outcome, to replay the bad ones).
 The course itself (60 s episodes, every outcome) is measured by `experiments.mud_gait_search
 --drives`.
 """
@@ -28,6 +34,46 @@ import numpy as np
 from experiments._setup import cli_config, set_cpu_devices, setup_jax
 
 FAR = 1.0e4  # [m] a mud boundary far beyond any 20 s rollout
+
+
+def _random_gaits(cfg, sm, args) -> int:
+    """--random-gaits: N uniform random CPG parameter vectors on the course; counts NaN, resets and
+    turning over (each gait from its own random start), writes random_gaits.json."""
+    import jax
+
+    from salamander_mjx import rundir
+
+    n = args.random_gaits
+    rng = np.random.default_rng(args.seed)
+    params = np.asarray(sm.cpg.from_action(rng.uniform(-1.0, 1.0, (n, sm.cpg.N_PARAMS)).astype(np.float32)))
+    keys = jax.random.split(jax.random.PRNGKey(args.seed), n)
+    t0 = time.time()
+    r = sm.open_loop(cfg, params, args.duration, keys=keys)
+    wall = time.time() - t0
+    nan = ~np.isfinite(r["xy"]).all(axis=(1, 2))
+    reset = r["bad_state"] > 0
+    up = r["upside_down"]
+    progress = np.where(np.isfinite(r["progress"]), r["progress"], np.nan)
+    reached = np.nanmax(r["xy"][:, :, 1], axis=1) - r["xy"][:, 0, 1] >= cfg.task.target_distance
+    print(f"{n} random gaits on the course, {args.duration:g} s each (seed {args.seed}), {wall:.0f} s wall")
+    print("| runs | with NaN | explosion-guard reset | resets in all | upside down | reached the target | "
+          "median progress [m] |")
+    print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    total = int(r["bad_state"].sum())
+    print(f"| {n} | {int(nan.sum())} | {int(reset.sum())} ({reset.mean():.3f}) | {total} | "
+          f"{int(up.sum())} ({up.mean():.3f}) | {int(reached.sum())} | {np.nanmedian(progress):.2f} |")
+    both = int((reset & up).sum())
+    print(f"reset and upside down: {both} of the {int(reset.sum())} reset")
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = [dict(params=p.tolist(), nan=bool(a), resets=int(b), upside_down=bool(c), progress_m=float(d))
+            for p, a, b, c, d in zip(params, nan, r["bad_state"], up, progress)]
+    rundir.save_json(out / "random_gaits.json", {
+        "config": args.config, "overrides": args.overrides, "seed": args.seed, "duration_s": args.duration,
+        "n": n, "nan": int(nan.sum()), "reset": int(reset.sum()), "upside_down": int(up.sum()),
+        "reached": int(reached.sum()), "wall_s": wall, "gaits": rows})
+    print(f"wrote {out / 'random_gaits.json'}")
+    return 0
 
 
 def _fixed_gaits(sm):
@@ -58,9 +104,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="default")
     ap.add_argument("--out", default="results/open_loop")
-    ap.add_argument("--duration", type=float, default=20.0, help="rollout length [s]")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="rollout length [s] (default 20; --random-gaits: the episode length)")
     ap.add_argument("--starts", type=int, default=0, help="random starts per gait and surface (0: one fixed)")
-    ap.add_argument("--seed", type=int, default=0, help="key of the random starts (with --starts)")
+    ap.add_argument("--seed", type=int, default=0, help="key of the random starts (and gaits)")
+    ap.add_argument("--random-gaits", type=int, default=0, metavar="N",
+                    help="N random CPG parameter vectors on the course (0: off)")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. terrain.mud_friction=0.2")
     args = ap.parse_args(argv)
     set_cpu_devices()
@@ -73,6 +122,22 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
+    if args.random_gaits < 0 or (args.random_gaits and args.starts):
+        print(f"error: --random-gaits is {args.random_gaits}; expected a positive count, without --starts",
+              file=sys.stderr)
+        return 2
+    if args.duration is not None and not 0 < args.duration <= 1e4:
+        print(f"error: --duration is {args.duration}; expected seconds in (0, 10000]", file=sys.stderr)
+        return 2
+    if args.random_gaits > 0:
+        cfg = cli_config(args.config, ["sim.ctrl_dt=0.1", *args.overrides])
+        if cfg is None:
+            return 2
+        if args.duration is None:
+            args.duration = cfg.task.episode_length_s
+        return _random_gaits(cfg, sm, args)
+    if args.duration is None:
+        args.duration = 20.0
     if args.starts > 0:
         cfg = cli_config(args.config, ["sim.ctrl_dt=0.1", *args.overrides])
         return 2 if cfg is None else _random_starts(cfg, sm, args)

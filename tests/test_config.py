@@ -67,6 +67,19 @@ def test_every_field_documented():
         assert doc and allowed, name
 
 
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--random-gaits", "-1"], "--random-gaits is -1"),
+        (["--random-gaits", "4", "--starts", "4"], "without --starts"),
+        (["--random-gaits", "4", "--duration", "0"], "--duration is 0.0"),
+    ],
+)
+def test_open_loop_bad_arguments_are_refused(cli, args, needle):
+    p = cli("experiments.open_loop", *args)
+    assert p.returncode == 2 and needle in p.stderr, p.stderr
+
+
 def test_cli_bad_override_exits_nonzero_with_one_line(cli):
     p = cli("experiments.open_loop", "terrain.mud_friction=-3")
     assert p.returncode == 2
