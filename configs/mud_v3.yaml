@@ -8,7 +8,7 @@ terrain:
   mud_foot_depth_intact: 0.03
   mud_foot_depth_liquid: 0.25
   mud_support_exponent: 3
-  mud_critical_speed: 0.45
+  mud_critical_speed: 0.55  # 0.45 under implicitfast; re-tuned for Euler (docs/terrain.md)
   mud_breakdown_exponent: 20
   mud_heal_time: 0.05
   mud_drag_foot: 2
