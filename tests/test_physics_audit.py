@@ -45,3 +45,16 @@ def test_tiny_audit_writes_a_row_per_variant_and_gait(capsys, tmp_path):
         assert r["episodes"] == 2 and abs(sum(r["outcome"].values()) - 1.0) < 1e-6
         assert r["outcome"]["time_limit"] == 1.0  # 0.1 s: nobody reaches the target or leaves
     assert "| c | euler | 2 | best_switch |" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_perturbation_does_not_grow_under_the_default_integrator(tmp_path):
+    """Slow (a 13-env MJX rollout of its own, ~1 min). Under Euler at 5 ms a 1e-6 rad change of one
+    start angle stays at rounding level over 2 s of PAPER_GROUND (measured 2e-6 at 2 s; under
+    implicitfast at 2 iterations it was ~1e-2 at 1 s: docs/performance.md), and the row says so."""
+    out = tmp_path / "perturbation.json"
+    assert physics_audit.main(["--perturbation", "2", "--variants", "mjx:euler:2", "--out", str(out)]) == 0
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["integrator"] == "euler" and row["sim_dt_s"] == 0.005
+    assert len(row["progress_all_m"]) == 13 and row["progress_m"] > 0.3  # it walked
+    assert row["divergence_end"] < 1e-4 and row["progress_spread"] < 1e-4, row
