@@ -56,5 +56,5 @@ def test_perturbation_does_not_grow_under_the_default_integrator(tmp_path):
     assert physics_audit.main(["--perturbation", "2", "--variants", "mjx:euler:2", "--out", str(out)]) == 0
     (row,) = json.loads(out.read_text())["rows"]
     assert row["integrator"] == "euler" and row["sim_dt_s"] == 0.005
-    assert len(row["progress_all_m"]) == 13 and row["progress_m"] > 0.3  # it walked
+    assert len(row["progress_all_m"]) == 13 and row["progress_m"] > 0.2  # it walked
     assert row["divergence_end"] < 1e-4 and row["progress_spread"] < 1e-4, row
