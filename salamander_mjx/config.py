@@ -53,9 +53,10 @@ class SimConfig:
                             1, 100)
     integrator: str = _f("euler",
                          "MuJoCo integrator. euler: semi-implicit (joint damping implicit, the servos' kv "
-                         "explicit: dt kv / I <= ~0.4 here, stable at 5 ms); under implicitfast at 2 solver "
-                         "iterations a 1e-6 rad start perturbation grows ~1000x in a second and MJX and C "
-                         "disagree (docs/performance.md). The mud's drag is implicit in the env either way",
+                         "explicit: dt kv / I <= ~0.4 here by estimate, stable at 5 ms); under implicitfast "
+                         "at 2 solver iterations a 1e-6 rad start perturbation grows ~1000x in a second and "
+                         "MJX and C disagree (docs/performance.md). The mud's drag is implicit in the env "
+                         "either way",
                          choices=("implicitfast", "euler"))
     backend: str = _f("mjx", "physics stepping: mjx (MJX in JAX: differentiable, runs on accelerators) or c "
                       "(C MuJoCo's batched stepping through a JAX callback: faster on a CPU, no jax.grad; "
