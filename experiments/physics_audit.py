@@ -155,7 +155,7 @@ def _perturbation(args, variants, cfgs) -> int:
         r = analysis.perturbation_growth(cfg, cpg.PAPER_GROUND, args.perturbation)
         wall = time.time() - t0
         med = np.median(r["divergence"], axis=0)
-        at1 = float(med[min(len(med) - 1, max(0, int(round(1.0 / (r["time"][1] - r["time"][0]))) - 1))])
+        at1 = float(med[min(len(med) - 1, int(np.searchsorted(r["time"], 1.0 - 1e-9)))])  # at t = 1 s
         row = dict(zip(("backend", "integrator", "iterations", "sim_dt"), variant),
                    sim_dt_s=cfg.sim.sim_dt, progress_m=float(r["progress"][0]),
                    progress_all_m=r["progress"].tolist(), progress_spread=r["progress_spread"],
