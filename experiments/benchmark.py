@@ -1,13 +1,15 @@
 """Throughput benchmark: MJX physics against C MuJoCo on the env's own model, measured side by side.
 
-    python -m experiments.benchmark [--quick] [--json FILE] [--cpu-devices N] [key=value ...]
+    python -m experiments.benchmark [--quick] [--json FILE] [--cpu-devices N] [--config NAME]
+        [--compare-config NAME] [key=value ...]
 
 Prints a table and writes JSON (default results/benchmark.json). Everything is measured in this
 run on this machine: batched MJX `step` (jit(scan(vmap))) at several batch sizes against
 `mujoco.rollout` with one and two threads on the same MjModel and the same open-loop controls; the
 full env step against bare physics with the same substeps; solver levers; CPU-device sharding;
 tracing times (the first and a later function stepping one env); compile times (cold and with the
-persistent cache warm, in fresh processes); peak memory at 4096 envs. `--quick` runs small sizes
+persistent cache warm, in fresh processes); peak memory at 4096 envs; the env step of a second
+config (--compare-config, default mud_v3) beside the first. `--quick` runs small sizes
 only (a few minutes).
 """
 
@@ -57,6 +59,12 @@ def _parse(argv):
         "64,256,1024,4096)",
     )
     ap.add_argument("--config", default="default")
+    ap.add_argument(
+        "--compare-config",
+        default="mud_v3",
+        help="a second config whose env step is timed beside the first at 256 envs with each backend "
+        "(default: mud_v3, the yielding-mud course; '' to skip)",
+    )
     ap.add_argument("overrides", nargs="*", help="config overrides for the baseline model")
     return ap.parse_args(argv)
 
@@ -469,6 +477,21 @@ def main(argv=None) -> int:
             flush=True,
         )
     out["backends"] = backend_rows
+
+    # 1c. The same env step on a second course (default: mud v3), side by side.
+    if args.compare_config and args.compare_config != args.config:
+        cfg2 = cli_config(args.compare_config, args.overrides)
+        if cfg2 is None:
+            return 2
+        w2, n = Workload(cfg2, n_steps), 256
+        print(f"\nenv step, {n} envs, substeps/s: --config {args.config} beside {args.compare_config}")
+        print(f"{'backend':>8}{args.config:>14}{args.compare_config:>14}{'ratio':>8}")
+        compare = []
+        for backend in ("c", "mjx"):
+            a, b = w.env_sps(n, backend)[0], w2.env_sps(n, backend)[0]
+            compare.append(dict(backend=backend, envs=n, sps=a, compare_sps=b, ratio=b / a))
+            print(f"{backend:>8}{a:>14.0f}{b:>14.0f}{b / a:>8.2f}", flush=True)
+        out["compare_config"] = {"config": args.compare_config, "rows": compare}
 
     # 2. Full env step against bare physics.
     n_ov = 64 if quick else 256

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from salamander_mjx import constants, cpg, rollout, rundir, terrain, training
+from salamander_mjx import constants, cpg, rollout, rundir, servo, terrain, training
 from salamander_mjx import env as env_lib
 from salamander_mjx import policy as policy_lib
 from salamander_mjx.config import CPGConfig, Config
@@ -122,6 +122,7 @@ def trace(cfg: Config, controller, duration_s: float, **terrain_values) -> dict:
 class _ServoRecord(NamedTuple):
     root_z: int  # qpos index of the head link's height
     feet: tuple  # geom ids of the feet
+    joint_dof: tuple  # dof index of each actuated joint (actuator order: 6 body, then 4 limbs)
 
     def record(self, step):
         d = step.next.pipeline_state
@@ -129,6 +130,7 @@ class _ServoRecord(NamedTuple):
         structure = 1.0 - d.userdata[:, :4]  # the mud's structure under each foot (terrain.mud_state)
         return (
             d.actuator_force,
+            d.qvel[:, jnp.asarray(self.joint_dof)],
             env_lib.girdle_xy(step.next.obs)[:, 1] - env_lib.girdle_xy(step.state.obs)[:, 1],
             d.qpos[:, self.root_z],
             env_lib.in_mud(step.state.obs)
@@ -159,8 +161,10 @@ def servo_load(
     Returns dict of numpy arrays, one value per controller and start [k, n]: mud_speed [m/s]
     (girdle midpoint along +y over the sampled steps), mud_time [s] (time sampled),
     body_saturated / limb_saturated (fraction of samples with |torque| >= 98 % of the group's
-    limit, robot.body_torque / robot.limb_torque), body_torque / limb_torque (mean |torque|
-    [N m]), root_height (mean height of the head link's centre [m]; the mud surface is z = 0),
+    limit, robot.body_torque / robot.limb_torque, or of what the torque-speed envelope leaves at
+    the joint's speed where the servo drives the way it turns, `servo`), body_torque /
+    limb_torque (mean |torque| [N m]), root_height (mean height of the head link's centre [m];
+    the mud surface is z = 0),
     foot_structure (mean structure lambda of the mud under the feet that are in it, 1 intact, 0
     liquefied: `terrain.mud_state`).
     NaN where a run has no sample in mud.
@@ -181,9 +185,13 @@ def servo_load(
         n_steps,
         keys=keys,
         terrain_params=tp,
-        record=_ServoRecord(int(env.idx.root_qpos) + 2, tuple(int(g) for g in env.idx.foot_geoms)).record,
+        record=_ServoRecord(
+            int(env.idx.root_qpos) + 2,
+            tuple(int(g) for g in env.idx.foot_geoms),
+            tuple(int(i) for i in env.idx.joint_dof),
+        ).record,
     )
-    force, dy, z, mud, structure_sum, feet_in = res.records  # [T, k n, ...]
+    force, speed, dy, z, mud, structure_sum, feet_in = res.records  # [T, k n, ...]
     mask = mud.astype(bool) & (np.arange(n_steps) >= first)[:, None]
     count = mask.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -191,6 +199,11 @@ def servo_load(
         limit = np.array(
             [cfg.robot.body_torque] * n_body + [cfg.robot.limb_torque] * (force.shape[-1] - n_body)
         )
+        r = cfg.robot
+        if r.servo_no_load_speed > 0:  # where the joint turns the way the torque acts: the envelope
+            available = servo.available_torque(speed, limit, r.servo_rated_speed, r.servo_no_load_speed)
+            available = np.asarray(available)
+            limit = np.where(force * speed > 0, available, limit)
         at_limit = np.abs(force) >= 0.98 * limit
 
         def mean(x):  # [T, N] -> [N], over the sampled steps

@@ -86,6 +86,13 @@ class RobotConfig:
                               "limb joint armature (reflected inertia of the geared limb servo) [kg m^2]",
                               0.0, 10.0)
     joint_damping: float = _f(0.05, "passive joint damping [N m s / rad]", 0.0, 100.0)
+    servo_no_load_speed: float = _f(0.0,
+                                    "joint speed at which a servo can no longer drive its joint [rad/s]: "
+                                    "above servo_rated_speed the torque it applies in the direction the "
+                                    "joint turns falls linearly to 0 here (braking keeps the full limit; "
+                                    "`servo.py`). 0: no speed limit (course v2)", 0.0, 1e4)
+    servo_rated_speed: float = _f(0.0, "joint speed up to which a servo has its full torque limit in both "
+                                  "directions [rad/s] (used when servo_no_load_speed > 0)", 0.0, 1e4)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -416,6 +423,13 @@ def _cross_checks(cfg: Config) -> None:
         raise ConfigError(
             f"train.num_envs={cfg.train.num_envs!r}: must not exceed ddpg.replay_capacity="
             f"{cfg.ddpg.replay_capacity!r} (one batched step is inserted at once)"
+        )
+    r = cfg.robot
+    if r.servo_no_load_speed > 0 and not r.servo_rated_speed < r.servo_no_load_speed:
+        raise ConfigError(
+            f"robot.servo_rated_speed={r.servo_rated_speed!r}: must be below robot.servo_no_load_speed="
+            f"{r.servo_no_load_speed!r} (the torque falls from its limit at the rated speed to 0 at the "
+            "no-load speed)"
         )
     for part in ("body", "limb"):
         lo, hi = getattr(c, f"{part}_d_low"), getattr(c, f"{part}_d_high")

@@ -43,7 +43,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from salamander_mjx import constants as C
-from salamander_mjx import cphysics, cpg, robot, terrain
+from salamander_mjx import cphysics, cpg, robot, servo, terrain
 from salamander_mjx.config import Config, load_config
 
 # ----- observation schema ------------------------------------------------------------------
@@ -145,6 +145,15 @@ class SalamanderEnv(Env):
         self.n_substeps = self.cfg.n_substeps
         self.ctrl_dt = self.n_substeps * self.cfg.sim.sim_dt
         self.terrain_default = terrain.TerrainParams.from_config(self.cfg.terrain)
+        m, joints = self.mj_model, self.mj_model.actuator_trnid[:, 0]
+        # Per actuator (ctrl order): its joint's qpos / qvel index, kp, kv and torque limit (`servo`).
+        self._servo = (
+            np.asarray(m.jnt_qposadr[joints]),
+            np.asarray(m.jnt_dofadr[joints]),
+            np.asarray(m.actuator_gainprm[:, 0], np.float32),
+            np.asarray(-m.actuator_biasprm[:, 2], np.float32),
+            np.asarray(m.actuator_forcerange[:, 1], np.float32),
+        )
         self.c_physics = (
             cphysics.CPhysics(self.mj_model, self.idx.contact_geoms, self.cfg.sim.c_threads)
             if self.cfg.sim.backend == "c"
@@ -406,6 +415,7 @@ class SalamanderEnv(Env):
         terrain contact properties and mud forces from `data`, then `mjx.step` (sim.backend=mjx) or
         C MuJoCo's `mj_step` (sim.backend=c, `cphysics`)."""
         ctrl = self.servo_targets_from(body_setpoints, limb_phase, data.qpos)
+        ctrl = self.limit_servo_speed(ctrl, data)
         mud = terrain.mud_state(tp, data, self.idx, self.cfg.sim.sim_dt, C.FOOT_RADIUS)
         data = data.replace(ctrl=ctrl, qfrc_applied=self.mud_forces(tp, data), userdata=mud)
         if self.c_physics is not None:
@@ -475,6 +485,14 @@ class SalamanderEnv(Env):
         q_limb = qpos[self.idx.limb_qpos]
         lag = limb_lag(limb_phase, q_limb)
         return jnp.concatenate([body_setpoints, q_limb + jnp.maximum(lag, 0.0)])
+
+    def limit_servo_speed(self, ctrl: jax.Array, data) -> jax.Array:
+        """Targets [10] after the servos' torque-speed envelope at the state of `data` (`servo`;
+        unchanged when robot.servo_no_load_speed is 0)."""
+        qpos_i, dof_i, kp, kv, torque = self._servo
+        r = self.cfg.robot
+        q, qdot = data.qpos[qpos_i], data.qvel[dof_i]
+        return servo.limit_speed(ctrl, q, qdot, kp, kv, torque, r.servo_rated_speed, r.servo_no_load_speed)
 
     def mud_forces(self, tp: terrain.TerrainParams, data) -> jax.Array:
         """Mud resistance as qfrc_applied [nv] for the current state of `data`."""
