@@ -9,7 +9,8 @@ PAPER_GROUND on firm ground and the row's gait in mud (the best fixed switch and
 are rows). N random starts (key i of PRNGKey(7), the same starts for every row), the config's
 control interval. It samples the actuators at the end of every control step that starts and ends
 in mud after --settle seconds and reports the speed in mud, the fraction of samples at the torque
-limit (body and limb servos), mean |torque|, the head link's height above the mud surface and the
+limit (body and limb servos; with a servo speed limit, `robot.servo_no_load_speed`, the limit left
+at the joint's speed), mean |torque|, the head link's height above the mud surface and the
 mud's mean structure under the feet in it (1 intact, 0 liquefied: what carries or drops them).
 Overrides change the robot or the mud (e.g. `robot.limb_torque=12`). Writes
 <out>/servo_audit.csv and prints the table.
