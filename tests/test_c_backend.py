@@ -12,22 +12,26 @@ _QPOS_TOL = 2e-4  # [m, rad] one 5 ms step, float32 MJX vs float64 C (as tests/t
 _QVEL_TOL = 2e-2  # [m/s, rad/s]
 
 
-def _envs(overrides):
-    return {b: sm.make_env(sm.load_config("smoke", overrides + [f"sim.backend={b}"])) for b in ("mjx", "c")}
+def _envs(overrides, config="smoke"):
+    return {b: sm.make_env(sm.load_config(config, overrides + [f"sim.backend={b}"])) for b in ("mjx", "c")}
 
 
-def test_one_substep_matches_mjx_from_states_along_a_trajectory():
+@pytest.mark.parametrize(
+    "config", ["smoke", pytest.param("mud_v3", marks=pytest.mark.slow)]  # v3: yielding mud, servo speed limit
+)
+def test_one_substep_matches_mjx_from_states_along_a_trajectory(config):
     # Converged solvers (as tests/test_mjx_vs_c.py) and torque limits out of the way, so that the
-    # two backends solve the same problem; one control step = one 5 ms substep.
+    # two backends solve the same problem; one control step = one 5 ms substep. The mud starts
+    # under the fore limbs; on mud_v3 the feet's mud structure (data.userdata) is compared too.
     over = ["sim.iterations=50", "sim.ls_iterations=50", "robot.limb_torque=100", "robot.body_torque=100",
             "sim.ctrl_dt=0.005", "task.episode_length_s=5", "terrain.mud_start=0.3"]
-    envs = _envs(over)
+    envs = _envs(over, config)
     n = 16
     mjx_env = envs["mjx"]
     s = jax.jit(jax.vmap(mjx_env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
     a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (n, 26))
     step = {b: jax.jit(e.step_batch) for b, e in envs.items()}
-    checked = 0
+    checked, mud_state = 0, 0.0
     for k in range(120):  # 0.6 s of walking with MJX; compare one step of each backend every 20
         if k % 20 == 19:
             one = {b: f(s, a) for b, f in step.items()}
@@ -38,13 +42,16 @@ def test_one_substep_matches_mjx_from_states_along_a_trajectory():
             np.testing.assert_allclose(qc, qm, atol=_QPOS_TOL)
             np.testing.assert_allclose(vc, vm, atol=_QVEL_TOL)
             # The forward-pass fields the env reads come back too (same positions: tight).
-            for f in ("xpos", "geom_xpos", "subtree_com"):
+            for f in ("xpos", "geom_xpos", "subtree_com", "userdata"):
                 np.testing.assert_allclose(
                     getattr(one["c"].pipeline_state, f), getattr(one["mjx"].pipeline_state, f), atol=1e-4
                 )
             checked += n
+            mud_state = max(mud_state, float(np.abs(np.asarray(one["mjx"].pipeline_state.userdata)).max()))
         s = step["mjx"](s, a)
     assert checked == 6 * n
+    if config == "mud_v3":
+        assert mud_state > 1e-3, mud_state  # the premise: the feet's mud state moved
 
 
 @pytest.mark.slow  # 128 episodes per backend; default run: per-step parity
