@@ -270,8 +270,8 @@ class TrainConfig:
     """Training-loop sizes (static: they change shapes) and schedule."""
 
     num_envs: int = _f(512,
-                       "parallel salamanders (a multiple of the device count); 512 x 64 steps fits the "
-                       "20-minute budget on 2 cores with the v2 course (1024 x 80 took 31 minutes)",
+                       "parallel salamanders (sharded over as many devices as divide it); 512 x 64 steps "
+                       "fits the 20-minute budget on 2 cores with the v2 course (1024 x 80 took 31 minutes)",
                        1, 1 << 20)
     total_env_steps: int = _f(32_768,
                               "env steps summed over all envs (64 batched steps of 1 s at the default)",

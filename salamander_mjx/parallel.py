@@ -18,6 +18,13 @@ def env_sharding(devices=None) -> NamedSharding:
     return NamedSharding(Mesh(devices, ("envs",)), PartitionSpec("envs"))
 
 
+def env_devices(num_envs: int) -> list:
+    """The devices a batch of `num_envs` envs is sharded over: the first g of `jax.devices()`, with
+    g the greatest common divisor of num_envs and the device count (all of them when they divide
+    the batch; one device for `--config paper`'s single env on a 2-device machine)."""
+    return jax.devices()[: _gcd(jax.device_count(), num_envs)]
+
+
 def check_divisible(num_envs: int, n_devices: int | None = None) -> None:
     """Raise ValueError unless num_envs splits evenly over the devices."""
     n = jax.device_count() if n_devices is None else n_devices
@@ -38,15 +45,16 @@ def shard_envs(tree, sharding: NamedSharding | None = None):
     return jax.device_put(tree, sharding)
 
 
-def shard_batch(tree):
-    """Inside jit: split a minibatch (leading axis) over the devices so that a gradient update runs
-    data-parallel (XLA all-reduces the gradients) instead of redundantly on every device. No-op on
-    one device or when the batch does not split evenly."""
-    n = jax.device_count()
+def shard_batch(tree, devices=None):
+    """Inside jit: split a minibatch (leading axis) over `devices` (default: all) so that a gradient
+    update runs data-parallel (XLA all-reduces the gradients) instead of redundantly on every
+    device. No-op on one device or when the batch does not split evenly."""
+    devices = jax.devices() if devices is None else devices
+    n = len(devices)
     leaves = jax.tree.leaves(tree)
     if n == 1 or not leaves or leaves[0].shape[0] % n:
         return tree
-    return jax.lax.with_sharding_constraint(tree, env_sharding())
+    return jax.lax.with_sharding_constraint(tree, env_sharding(devices))
 
 
 def padded_size(n: int, blocks: int = 1) -> int:

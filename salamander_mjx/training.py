@@ -221,12 +221,11 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
     import jax
     import jax.numpy as jnp
 
-    from salamander_mjx import parallel, plots, rollout
+    from salamander_mjx import plots, rollout
     from salamander_mjx.ddpg import networks
     from salamander_mjx.ddpg import train as T
 
     phase = {}
-    parallel.check_divisible(cfg.train.num_envs)
     cfg_dict = C.to_dict(cfg)
     if not resume:
         run.create(cfg_dict)

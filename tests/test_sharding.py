@@ -42,6 +42,8 @@ SCRIPT = textwrap.dedent("""
         raise SystemExit("indivisible batch was accepted")
     except ValueError as e:
         assert "num_envs=3" in str(e) and "2" in str(e)
+    # The trainer shards its env batch over as many devices as divide it (`--config paper`: 1 env).
+    assert [len(parallel.env_devices(k)) for k in (1, 3, 4, 512)] == [1, 1, 2, 2]
     # open_loop pads an odd batch to the device count and returns exactly the requested envs.
     r = sm.open_loop(cfg, sm.cpg.PAPER_GROUND, 0.2, mud_friction=np.array([0.2, 0.4, 0.6]))
     assert r["xy"].shape[0] == 3

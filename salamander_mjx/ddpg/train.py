@@ -117,6 +117,7 @@ class TrainFns(NamedTuple):
 def make_train(cfg: Config, env) -> TrainFns:
     """Pure training functions for `cfg` on `env` (see module docstring)."""
     n, d, t = cfg.train.num_envs, cfg.ddpg, cfg.train
+    devices = parallel.env_devices(n)  # where the env batch lives (`shardings`), and the minibatch
     hp = hyperparams(cfg, env.action_spec)
     heads = env.action_spec.tanh_heads
     mu, beta, sigma = noise_params(cfg, env.action_spec)
@@ -190,7 +191,7 @@ def make_train(cfg: Config, env) -> TrainFns:
         def updates(ddpg):
             def body(carry, k):
                 ddpg, n_done = carry
-                batch = parallel.shard_batch(replay.replay_sample(buf, k, d.batch_size))
+                batch = parallel.shard_batch(replay.replay_sample(buf, k, d.batch_size), devices)
                 train_actor = learner.actor_trains(n_done, d.critic_warmup_updates)
                 ddpg, m = learner.update(ddpg, batch, hp, heads, train_actor=train_actor)
                 return (ddpg, n_done + 1), m
@@ -230,14 +231,14 @@ def make_train(cfg: Config, env) -> TrainFns:
 
 def shardings(ts: TrainState):
     """Where each leaf of a TrainState lives: env-batched parts (env state, noise, running
-    episode stats) sharded over the devices (one CPU device per core), the rest
-    replicated."""
-    if jax.device_count() == 1:
-        one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    episode stats) sharded over the devices (one CPU device per core; `parallel.env_devices`:
+    as many as divide the batch), the rest replicated."""
+    devices = parallel.env_devices(ts.noise.shape[0])
+    if len(devices) == 1:
+        one = jax.sharding.SingleDeviceSharding(devices[0])
         return jax.tree.map(lambda _: one, ts)
-    sh = parallel.env_sharding()
+    sh = parallel.env_sharding(devices)
     rep = NamedSharding(sh.mesh, PartitionSpec())
-    parallel.check_divisible(ts.noise.shape[0])
     out = jax.tree.map(lambda _: rep, ts)
     batched = jax.tree.map(lambda _: sh, (ts.env_state, ts.noise, ts.ep_return, ts.ep_qmax))
     return out._replace(env_state=batched[0], noise=batched[1], ep_return=batched[2], ep_qmax=batched[3])
