@@ -145,11 +145,9 @@ class SalamanderEnv(Env):
         self.n_substeps = self.cfg.n_substeps
         self.ctrl_dt = self.n_substeps * self.cfg.sim.sim_dt
         self.terrain_default = terrain.TerrainParams.from_config(self.cfg.terrain)
-        m, joints = self.mj_model, self.mj_model.actuator_trnid[:, 0]
-        # Per actuator (ctrl order): its joint's qpos / qvel index, kp, kv and torque limit (`servo`).
+        m = self.mj_model
+        # Per actuator (ctrl order = idx.joint_qpos order: 6 body, 4 limbs): kp, kv, torque limit.
         self._servo = (
-            np.asarray(m.jnt_qposadr[joints]),
-            np.asarray(m.jnt_dofadr[joints]),
             np.asarray(m.actuator_gainprm[:, 0], np.float32),
             np.asarray(-m.actuator_biasprm[:, 2], np.float32),
             np.asarray(m.actuator_forcerange[:, 1], np.float32),
@@ -489,9 +487,9 @@ class SalamanderEnv(Env):
     def limit_servo_speed(self, ctrl: jax.Array, data) -> jax.Array:
         """Targets [10] after the servos' torque-speed envelope at the state of `data` (`servo`;
         unchanged when robot.servo_no_load_speed is 0)."""
-        qpos_i, dof_i, kp, kv, torque = self._servo
+        kp, kv, torque = self._servo
         r = self.cfg.robot
-        q, qdot = data.qpos[qpos_i], data.qvel[dof_i]
+        q, qdot = data.qpos[self.idx.joint_qpos], data.qvel[self.idx.joint_dof]
         return servo.limit_speed(ctrl, q, qdot, kp, kv, torque, r.servo_rated_speed, r.servo_no_load_speed)
 
     def mud_forces(self, tp: terrain.TerrainParams, data) -> jax.Array:
