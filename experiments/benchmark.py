@@ -9,7 +9,7 @@ run on this machine: batched MJX `step` (jit(scan(vmap))) at several batch sizes
 full env step against bare physics with the same substeps; solver levers; CPU-device sharding;
 tracing times (the first and a later function stepping one env); compile times (cold and with the
 persistent cache warm, in fresh processes); peak memory at 4096 envs; the env step of a second
-config (--compare-config, default mud_v3) beside the first. `--quick` runs small sizes
+config (--compare-config, default mud_v2) beside the first. `--quick` runs small sizes
 only (a few minutes).
 """
 
@@ -61,9 +61,9 @@ def _parse(argv):
     ap.add_argument("--config", default="default")
     ap.add_argument(
         "--compare-config",
-        default="mud_v3",
+        default="mud_v2",
         help="a second config whose env step is timed beside the first at 256 envs with each backend "
-        "(default: mud_v3, the yielding-mud course; '' to skip)",
+        "(default: mud_v2, the unyielding course before v3; '' to skip)",
     )
     ap.add_argument("overrides", nargs="*", help="config overrides for the baseline model")
     return ap.parse_args(argv)

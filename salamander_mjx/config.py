@@ -86,12 +86,14 @@ class RobotConfig:
                               "limb joint armature (reflected inertia of the geared limb servo) [kg m^2]",
                               0.0, 10.0)
     joint_damping: float = _f(0.05, "passive joint damping [N m s / rad]", 0.0, 100.0)
-    servo_no_load_speed: float = _f(0.0,
+    servo_no_load_speed: float = _f(16.0,
                                     "joint speed at which a servo can no longer drive its joint [rad/s]: "
                                     "above servo_rated_speed the torque it applies in the direction the "
                                     "joint turns falls linearly to 0 here (braking keeps the full limit; "
-                                    "`servo.py`). 0: no speed limit (course v2)", 0.0, 1e4)
-    servo_rated_speed: float = _f(0.0, "joint speed up to which a servo has its full torque limit in both "
+                                    "`servo.py`); 16 with rated 8: the Table 1 gaits and the mud band stay "
+                                    "below 11 rad/s, random gaits without it whipped links to 50-60 rad/s. "
+                                    "0: no speed limit (course v2)", 0.0, 1e4)
+    servo_rated_speed: float = _f(8.0, "joint speed up to which a servo has its full torque limit in both "
                                   "directions [rad/s] (used when servo_no_load_speed > 0)", 0.0, 1e4)
 
 
@@ -130,7 +132,9 @@ class TerrainConfig:
         "logistic of scale w) and it spans 7.5 w (+-0.375 m at 0.1) about each edge; beyond that the "
         "mud has exactly no effect (docs/terrain.md)", 0.0, 5.0, lo_open=True)
     ground_friction: float = _f(1.0, "Coulomb friction coefficient on firm ground [-]", 0.0, 5.0)
-    mud_friction: float = _f(0.3, "Coulomb friction coefficient in mud [-]", 0.0, 5.0)
+    mud_friction: float = _f(1.0,
+                             "Coulomb friction coefficient in mud (of a foot on the intact mud that carries "
+                             "it, and of a belly resting on the mud) [-]", 0.0, 5.0)
     contact_stiffness: float = _f(2500.0,
                                   "stiffness of every robot-terrain contact, on the ground and on the mud's "
                                   "firm bottom (MuJoCo direct solref) [1/s^2]; with damping 100 critically "
@@ -139,36 +143,39 @@ class TerrainConfig:
                                 "damping of every robot-terrain contact (direct solref) [1/s]; at most "
                                 "1 / (sim.sim_dt x 0.95), beyond which one step over-corrects the contact "
                                 "velocity (190 at 5 ms; 300 bounced feet back at restitution 0.8)", 0.0, 1e5)
-    mud_depth: float = _f(0.10,
+    mud_depth: float = _f(0.01,
                           "depth at which the body links' bellies find support in mud (a negative contact "
-                          "margin -mud_depth x s(y) on each belly geom) [m]; 0.10 lets the belly touch the "
-                          "mud", 0.0, 0.5)
-    mud_foot_depth_intact: float = _f(0.10,
+                          "margin -mud_depth x s(y) on each belly geom) [m]; 0.01: the bellies rest near the "
+                          "surface (course v2: 0.10)", 0.0, 0.5)
+    mud_foot_depth_intact: float = _f(0.03,
                                       "depth below the surface z = 0 at which a foot finds support in intact "
                                       "(unyielded) mud, structure 1 [m]", 0.0, 0.5)
-    mud_foot_depth_liquid: float = _f(0.10,
+    mud_foot_depth_liquid: float = _f(0.25,
                                       "depth at which a foot finds support in fully liquefied mud, structure "
                                       "0 [m]; below a foot's reach (> limb length), liquefied mud carries no "
                                       "foot; equal to mud_foot_depth_intact: the mud never yields (course "
                                       "v2)",
                                       0.0, 0.5)
-    mud_support_exponent: float = _f(1.0,
+    mud_support_exponent: float = _f(3.0,
                                      "shape p of the support depth against structure lambda: intact + "
                                      "(liquid - intact) x (1 - lambda)^p [-]; p > 1 keeps partly broken-down "
                                      "mud carrying a foot near the intact depth", 1.0, 10.0)
-    mud_critical_speed: float = _f(0.3,
+    mud_critical_speed: float = _f(0.55,
                                    "foot speed through the mud at which its structure breaks down as fast as "
-                                   "it heals [m/s] (the mud's critical shear rate times a foot radius)",
+                                   "it heals [m/s] (the mud's critical shear rate times a foot radius); "
+                                   "0.55 puts the edge of the walking band at drive ~2.6 under Euler "
+                                   "(docs/terrain.md)",
                                    1e-3, 10.0)
-    mud_breakdown_exponent: float = _f(10.0,
+    mud_breakdown_exponent: float = _f(20.0,
                                        "sharpness m of the breakdown: rate ~ (speed / critical speed)^m [-]",
                                        1.0, 30.0)
     mud_heal_time: float = _f(0.05,
                               "time constant of the mud's structure: healing at rest, and breakdown at the "
                               "critical speed [s]", 1e-3, 10.0)
-    mud_drag_foot: float = _f(8000.0,
-                              "mud resistance on a fully immersed foot, isotropic [N s / m] (a sticky clay: "
-                              "Stokes drag of a 4 cm sphere in ~2e4 Pa s)", 0.0, 1e5)
+    mud_drag_foot: float = _f(2.0,
+                              "mud resistance on a fully immersed foot, isotropic [N s / m]; the yielding "
+                              "mud carries and grips the feet through its support surface, so the viscous "
+                              "part is small (course v2's unyielding sticky clay: 8000)", 0.0, 1e5)
     mud_drag_normal: float = _f(450.0,
                                 "mud resistance on a fully immersed body link, across it and vertically "
                                 "[N s / m]", 0.0, 1e5)
@@ -213,9 +220,11 @@ class TaskConfig:
                           "any |qvel| above this, in any substep, counts as an exploding state "
                           "[rad/s or m/s]",
                           1.0, 1e6)
-    max_girdle_speed: float = _f(3.0, "a girdle-midpoint displacement faster than this over one control step "
-                                 "counts as an exploding state (the robot walks at < 0.5 m/s) [m/s]", 0.01,
-                                 1e6)
+    max_girdle_speed: float = _f(8.0, "a girdle-midpoint displacement faster than this over one control step "
+                                 "counts as an exploding state [m/s]: above every physical peak of 256 "
+                                 "random gaits with the guards off (4.45 m/s), below the numerical "
+                                 "explosions it exists for (a girdle thrown 16 m in 1 s); course v2: 3",
+                                 0.01, 1e6)
 
 
 @dataclasses.dataclass(frozen=True)

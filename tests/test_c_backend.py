@@ -17,12 +17,12 @@ def _envs(overrides, config="smoke"):
 
 
 @pytest.mark.parametrize(
-    "config", ["smoke", pytest.param("mud_v3", marks=pytest.mark.slow)]  # v3: yielding mud, servo speed limit
+    "config", ["smoke", pytest.param("mud_v2", marks=pytest.mark.slow)]  # smoke: course v3's yielding mud
 )
 def test_one_substep_matches_mjx_from_states_along_a_trajectory(config):
     # Converged solvers (as tests/test_mjx_vs_c.py) and torque limits out of the way, so that the
     # two backends solve the same problem; one control step = one 5 ms substep. The mud starts
-    # under the fore limbs; on mud_v3 the feet's mud structure (data.userdata) is compared too.
+    # under the fore limbs; the feet's mud structure (data.userdata) is compared too (course v3).
     over = ["sim.iterations=50", "sim.ls_iterations=50", "robot.limb_torque=100", "robot.body_torque=100",
             "sim.ctrl_dt=0.005", "task.episode_length_s=5", "terrain.mud_start=0.3"]
     envs = _envs(over, config)
@@ -50,7 +50,7 @@ def test_one_substep_matches_mjx_from_states_along_a_trajectory(config):
             mud_state = max(mud_state, float(np.abs(np.asarray(one["mjx"].pipeline_state.userdata)).max()))
         s = step["mjx"](s, a)
     assert checked == 6 * n
-    if config == "mud_v3":
+    if config == "smoke":
         assert mud_state > 1e-3, mud_state  # the premise: the feet's mud state moved
 
 

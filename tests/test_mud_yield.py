@@ -18,7 +18,8 @@ from salamander_mjx.config import ConfigError
 
 H = 0.005  # [s] the default physics step
 A = 0.02  # [m] foot radius
-V3 = dict(  # the mechanism's test values: configs/mud_v3.yaml's, with its first critical speed (now 0.55)
+# The mechanism's test values: course v3's (the defaults), with its first critical speed (now 0.55).
+V3 = dict(
     mud_depth=0.01,
     mud_foot_depth_intact=0.03,
     mud_foot_depth_liquid=0.25,
