@@ -34,7 +34,10 @@ import time
 
 import numpy as np
 
-DEFAULT_HELDOUT = "mud_friction=0.15,0.6;mud_drag_foot=5000,12000;mud_start=1.5,2.5"
+# Held-out mud of course v3 where the best fixed gait changes (docs/terrain.md, "Sensitivity"): a lower
+# critical speed liquefies the mud under slower feet (drive 2.6 leaves the band at 0.45-0.50), a
+# lower friction loosens the intact mud's grip (drive 2.6 at 0.9); a longer and a shorter mud stretch.
+DEFAULT_HELDOUT = "mud_critical_speed=0.45,0.65;mud_friction=0.8,1.2;mud_start=1.5,2.5"
 QUICK_HELDOUT = "mud_friction=0.6"
 
 HELDOUT_FIXED = ("paper_ground", "paper_mud", "paper_switch")
