@@ -1,4 +1,4 @@
-# Mud course v2 (the default before 2026-12-22; docs/terrain.md, "Course v2"): unyielding sticky clay.
+# Mud course v2 (the default until 625c744, 2026-12-21; docs/terrain.md, "Course v2"): unyielding sticky clay.
 # Bellies and feet stand on a firm bottom 10 cm down, a viscous drag of 8000 N s/m per fully immersed
 # foot, mud friction 0.3, no servo speed limit, the explosion guard at 3 m/s. Its drive preference in
 # mud exists only at the 6 N m limb torque limit (issue 16: with 12 N m the ground drive is fastest).
