@@ -201,7 +201,8 @@ def test_a_girdle_thrown_across_the_course_is_an_exploding_state(small_env, batc
 
 
 def test_terrain_properties_change_smoothly_along_course(small_env):
-    tp = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain)
+    # A mud friction unlike the ground's (course v3's equals it), so that the blend shows in it.
+    tp = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain).replace(mud_friction=jnp.float32(0.3))
     y = jnp.linspace(1.0, 3.0, 2001)
     fr, margin = sm.terrain.contact_properties(tp, y)
     jumps = np.abs(np.diff(np.asarray(fr[:, 0])))
@@ -250,8 +251,10 @@ def test_mud_the_robot_has_not_reached_has_no_effect(small_env, batched_step, ba
 
 def test_sinkage_is_deeper_in_mud(small_env, batched_step, batched_reset):
     """At rest, the robot stands on the surface on firm ground; in mud it sinks centimetres into
-    it (slowly: the mud's vertical resistance carries it) and never below the mud's bottom.
-    Envs 0-1 all firm ground, envs 2-3 all mud, in one batch."""
+    it, and no part goes below the support the mud gives it: a belly its `mud_depth`, a foot its
+    own support depth from the mud's state (course v3: the feet swung down onto the mud at reset
+    liquefy it and hang, the bellies carry the robot). Envs 0-1 all firm ground, envs 2-3 all mud,
+    in one batch."""
     s = _reset(small_env, batched_reset, mud_start=np.array([100.0, 100.0, -100.0, -100.0]))
     rest = sm.cpg.PAPER_GROUND.copy()
     rest[7] = 0.5  # drive below threshold: CPG silent, robot stands still
@@ -259,10 +262,16 @@ def test_sinkage_is_deeper_in_mud(small_env, batched_step, batched_reset):
         s = batched_step(s, _actions(rest))
     z = np.asarray(s.pipeline_state.geom_xpos[:, small_env.idx.contact_geoms, 2])
     radius = small_env.mj_model.geom_size[small_env.idx.contact_geoms, 0]
-    heights = (z - radius).min(axis=1)  # lowest point of each robot: < 0 is sinkage
+    low = z - radius  # [4, 11] lowest point of each contact geom (bellies, then feet): < 0 is sinkage
+    heights = low.min(axis=1)  # of each robot
     assert np.all(heights[:2] > -0.002), heights  # firm ground: millimetres
-    depth = small_env.cfg.terrain.mud_depth
-    assert np.all(-depth - 0.002 < heights[2:]) and np.all(heights[2:] < heights[:2].min() - 0.02), heights
+    nb = len(small_env.idx.belly_geoms)
+    assert np.all(low[2:, :nb] > -small_env.cfg.terrain.mud_depth - 0.002), low[2:, :nb]
+    tp = sm.terrain.TerrainParams.from_config(small_env.cfg.terrain)
+    mud_state = s.pipeline_state.userdata[2:]
+    support = np.asarray(jax.vmap(lambda u: sm.terrain.foot_support_depth(tp, u))(mud_state))  # [2, 4] m
+    assert np.all(low[2:, nb:] > -support - 0.002), (low[2:, nb:], support)
+    assert np.all(heights[2:] < heights[:2].min() - 0.02), heights
 
 
 def test_reset_phase_noise_draws_a_new_start_from_the_env_key():

@@ -27,11 +27,12 @@ def step():
 def _setup(limits: str):
     """The default config at converged solves; limits "raised": torque limits of 100 N m, so that
     servos rarely saturate (needed only under implicitfast, see `_saturated`); "default": the
-    config's limits, at which the limb servos sit at their limit much of the time in mud."""
+    config's limits on course v2's sticky clay (`configs/mud_v2.yaml`), where the limb servos sit at
+    their limit much of the time in mud (in course v3's mud they rarely reach it)."""
     over = ["sim.iterations=50", "sim.ls_iterations=50"]
     if limits == "raised":
         over += ["robot.limb_torque=100", "robot.body_torque=100"]
-    cfg = sm.load_config("default", over)
+    cfg = sm.load_config("default" if limits == "raised" else "mud_v2", over)
     return cfg, sm.make_env(cfg)
 
 

@@ -82,4 +82,5 @@ def test_a_free_limb_driven_at_full_torque_stays_below_the_no_load_speed():
 def test_rated_speed_must_be_below_the_no_load_speed():
     with pytest.raises(ConfigError, match=r"servo_rated_speed=16.0: must be below robot.servo_no_load_speed"):
         sm.load_config("default", ["robot.servo_rated_speed=16", "robot.servo_no_load_speed=16"])
-    sm.load_config("default", ["robot.servo_rated_speed=16"])  # no speed limit: the rated speed is unused
+    # No speed limit: the rated speed is unused.
+    sm.load_config("default", ["robot.servo_no_load_speed=0", "robot.servo_rated_speed=16"])
