@@ -274,6 +274,12 @@ class SalamanderEnv(Env):
         label = jnp.broadcast_to(cpg.to_action(cpg.PAPER_GROUND), (n, cpg.N_PARAMS))
         return obs, label
 
+    @staticmethod
+    def pretrain_coverage(obs: jax.Array) -> jax.Array:
+        """[...] 1.0 where `pretrain_dataset` holds states like `obs` [..., 7] (firm ground), 0.0
+        elsewhere (mud): there the pre-trained actor's outputs are an extrapolation, not Table 1."""
+        return obs[..., _GROUND]
+
     def step(self, state: State, action: jax.Array) -> State:
         """One control interval: n_substeps CPG steps, then n_substeps physics substeps (servo
         targets, terrain, mud, physics step) reading their setpoints (`_integrate`)."""

@@ -227,6 +227,45 @@ def test_anchor_term_pulls_the_actor_back_to_its_pre_trained_outputs():
     assert dist(p) < 0.2 * dist(moved)
 
 
+def test_anchor_on_the_drive_in_mud_only_where_pretraining_taught_it():
+    """`ddpg.anchor_drive_mud_factor`: at mud states (the env's `pretrain_coverage` 0) the drive's
+    anchor weight is anchor_weight x that factor, on firm ground it is unchanged, and the other 25
+    weights are the same on both; the loss is the per-state weighted sum. Equal factors give no
+    untaught weight at all (the default run's arithmetic)."""
+    import salamander_mjx as sm
+    from salamander_mjx.ddpg import train as ddpg_train
+    from salamander_mjx.env import SalamanderEnv, make_observation
+
+    drive = ACTION_SPEC.exploration
+    assert ddpg_train.hyperparams(sm.load_config("default"), ACTION_SPEC).anchor_weight_untaught is None
+    cfg = sm.load_config("default", ["ddpg.anchor_weight=0.5", "ddpg.anchor_drive_mud_factor=0.2"])
+    hp = ddpg_train.hyperparams(cfg, ACTION_SPEC)
+    w, wu = np.asarray(hp.anchor_weight), np.asarray(hp.anchor_weight_untaught)
+    np.testing.assert_array_equal(w, 0.5)
+    assert wu[drive] == pytest.approx(0.1)
+    np.testing.assert_array_equal(np.delete(wu, drive), 0.5)
+
+    xy, v = jnp.array([0.1, 2.0]), jnp.array([0.0, 0.1])
+    obs = jnp.stack([make_observation(jnp.int32(k), xy, v) for k in (0, 1, 0, 1)])
+    taught = SalamanderEnv.pretrain_coverage(obs)
+    np.testing.assert_array_equal(np.asarray(taught), [1.0, 0.0, 1.0, 0.0])
+    key = jax.random.PRNGKey(3)
+    st = learner.init(key, 7, 26, hidden=(16,))
+    flat = [{"w": jnp.zeros((33, 1)), "b": jnp.zeros(1)}]
+    moved = jax.tree.map(lambda x: x + 0.3, st.actor)
+    diff2 = (networks.actor_apply(moved, obs, H) - networks.actor_apply(st.anchor, obs, H)) ** 2
+    per_state = np.where(np.asarray(taught)[:, None] > 0, w, wu)
+    np.testing.assert_allclose(
+        float(losses.actor_loss(moved, flat, obs, H, st.anchor, hp.anchor_weight, taught, wu)),
+        float(np.mean(np.sum(per_state * np.asarray(diff2), -1))),
+        rtol=1e-5,
+    )
+    # A lighter anchor on the mud drive than on the ground drive changes the loss.
+    assert float(losses.actor_loss(moved, flat, obs, H, st.anchor, hp.anchor_weight, taught, wu)) < float(
+        losses.actor_loss(moved, flat, obs, H, st.anchor, hp.anchor_weight)
+    )
+
+
 def test_anchor_weight_per_dimension_frees_the_drive_only():
     """`ddpg.anchor_drive_factor` = 0 gives a [26] weight that is 0 on the drive and anchor_weight
     elsewhere; with it the anchor's gradient on the drive output is 0 and the loss is the weighted

@@ -29,6 +29,8 @@ class Hyperparams(NamedTuple):
     gamma: float = 0.99
     tau: float = 1e-3
     anchor_weight: float = 0.0  # scalar or [act] (one weight per action dimension)
+    anchor_weight_untaught: object = None  # None (= anchor_weight) or scalar / [act] at states the
+    # pre-training set does not cover (`update`'s `taught`)
 
 
 def init(
@@ -51,7 +53,7 @@ def actor_trains(update_index, warmup_updates: int):
     return update_index >= warmup_updates
 
 
-def update(state: DDPGState, batch: Transition, hp: Hyperparams, heads, train_actor=True):
+def update(state: DDPGState, batch: Transition, hp: Hyperparams, heads, train_actor=True, taught=None):
     """Returns (new state, metrics {critic_loss, actor_loss, q_mean, q_max, actor_trained}).
 
     heads: the actor's static tanh-head mask (the env's `ActionSpec.tanh_heads`).
@@ -59,7 +61,9 @@ def update(state: DDPGState, batch: Transition, hp: Hyperparams, heads, train_ac
     its Adam state and its target are returned unchanged and their gradient is not computed (a
     critic warm-up, so that an untrained critic's gradient does not pull the pre-trained actor away
     from its gait). q_mean / q_max: the first critic on the batch before this update (the values
-    its loss was taken on); actor_loss is 0 where the actor did not train (`actor_trained`)."""
+    its loss was taken on); actor_loss is 0 where the actor did not train (`actor_trained`).
+    taught: [batch] 1 where the pre-training set covers the state (the env's `pretrain_coverage`),
+    for `hp.anchor_weight_untaught`; None: `hp.anchor_weight` everywhere."""
     y = jax.lax.stop_gradient(
         losses.td_target(batch, state.target_actor, state.target_critic, hp.gamma, heads)
     )
@@ -70,7 +74,8 @@ def update(state: DDPGState, batch: Transition, hp: Hyperparams, heads, train_ac
 
     def actor_step(_):
         a_loss, a_grad = jax.value_and_grad(losses.actor_loss)(
-            state.actor, critic, batch.obs, heads, state.anchor, hp.anchor_weight
+            state.actor, critic, batch.obs, heads, state.anchor, hp.anchor_weight, taught,
+            hp.anchor_weight_untaught,
         )
         actor, actor_opt = optim.adam_update(a_grad, state.actor_opt, state.actor, hp.actor_lr)
         return actor, actor_opt, optim.soft_update(state.target_actor, actor, hp.tau), a_loss

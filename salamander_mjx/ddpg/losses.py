@@ -32,17 +32,26 @@ def critic_loss_and_values(critic, batch: Transition, y):
     return jnp.sum(jnp.mean((y - q) ** 2, axis=-1)), q
 
 
-def actor_loss(actor, critic, obs, heads, anchor=None, anchor_weight=0.0) -> jnp.ndarray:
+def actor_loss(
+    actor, critic, obs, heads, anchor=None, anchor_weight=0.0, taught=None, anchor_weight_untaught=None
+) -> jnp.ndarray:
     """-mean Q(s, mu(s)): its gradient is the deterministic policy gradient of eq. (5).
 
     With an `anchor` actor (the frozen pre-trained one) and anchor_weight lambda > 0, adds
     lambda * mean_s sum_i (mu_i(s) - mu0_i(s))^2: a pull towards the pre-trained gait that the
     critic's gradient must outweigh (as in TD3+BC), so action dimensions about which the critic
     knows nothing do not drift under Adam's scale-free steps. lambda = 0 is plain DDPG.
-    anchor_weight: a scalar or one weight per action dimension [act]."""
+    anchor_weight: a scalar or one weight per action dimension [act].
+    taught [batch] (0..1) and anchor_weight_untaught (scalar or [act]): where given, the weight at a
+    state is anchor_weight where taught is 1 (the pre-training set covers the state) and
+    anchor_weight_untaught where it is 0 (the pre-trained outputs there are an extrapolation)."""
     a = networks.actor_apply(actor, obs, heads)
     loss = -jnp.mean(networks.critic_apply(critic, obs, a))
     if anchor is None:
         return loss
     a0 = networks.actor_apply(anchor, obs, heads)
-    return loss + jnp.mean(jnp.sum(anchor_weight * (a - a0) ** 2, axis=-1))
+    weight = jnp.asarray(anchor_weight)
+    if taught is not None and anchor_weight_untaught is not None:
+        untaught = jnp.asarray(anchor_weight_untaught)
+        weight = untaught + taught[:, None] * (weight - untaught)  # [batch, act]
+    return loss + jnp.mean(jnp.sum(weight * (a - a0) ** 2, axis=-1))

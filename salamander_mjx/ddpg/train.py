@@ -47,11 +47,18 @@ def _normalized_scale(spec) -> np.ndarray:
 
 def hyperparams(cfg: Config, spec) -> learner.Hyperparams:
     """The traced hyper-parameters; the anchor weight per action dimension [act]: `anchor_weight`,
-    times `anchor_drive_factor` on the explored action (the drive) of the env's action `spec`."""
+    times `anchor_drive_factor` on the explored action (the drive) of the env's action `spec`; at
+    states the pre-training set does not cover, times `anchor_drive_mud_factor` on the drive
+    (`anchor_weight_untaught`, None where the two factors are equal)."""
     d = cfg.ddpg
     weight = np.full(len(spec.names), d.anchor_weight, np.float32)
     weight[spec.exploration] *= d.anchor_drive_factor
-    return learner.Hyperparams(d.actor_lr, d.critic_lr, d.gamma, d.tau, jnp.asarray(weight))
+    untaught = None  # the same weight everywhere: the default run's arithmetic is unchanged
+    if d.anchor_drive_mud_factor != d.anchor_drive_factor:
+        untaught = weight.copy()
+        untaught[spec.exploration] = d.anchor_weight * d.anchor_drive_mud_factor
+        untaught = jnp.asarray(untaught)
+    return learner.Hyperparams(d.actor_lr, d.critic_lr, d.gamma, d.tau, jnp.asarray(weight), untaught)
 
 
 def noise_params(cfg: Config, spec):
@@ -193,7 +200,8 @@ def make_train(cfg: Config, env) -> TrainFns:
                 ddpg, n_done = carry
                 batch = parallel.shard_batch(replay.replay_sample(buf, k, d.batch_size), devices)
                 train_actor = learner.actor_trains(n_done, d.critic_warmup_updates)
-                ddpg, m = learner.update(ddpg, batch, hp, heads, train_actor=train_actor)
+                taught = None if hp.anchor_weight_untaught is None else env.pretrain_coverage(batch.obs)
+                ddpg, m = learner.update(ddpg, batch, hp, heads, train_actor=train_actor, taught=taught)
                 return (ddpg, n_done + 1), m
 
             (ddpg, _), m = jax.lax.scan(body, (ddpg, ts.updates), jax.random.split(k_upd, d.updates_per_step))
