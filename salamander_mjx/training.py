@@ -81,6 +81,8 @@ def summarize(stats: dict, chunk: int, env_steps: int, updates: int, wall: float
         "updates": updates,
         "episodes": n_ep,
         "reward_mean": float(stats["reward"].mean()),
+        "reward_max": float(stats["reward"].max()),
+        "reward_min": float(stats["reward"].min()),
         "episode_return_mean": float(stats["return"][done].mean()) if n_ep else float("nan"),
         "success_rate": float(stats["reached"][done].mean()) if n_ep else float("nan"),
         "q_mean": mean_if("q_mean"),
@@ -93,6 +95,21 @@ def summarize(stats: dict, chunk: int, env_steps: int, updates: int, wall: float
         "wall_s": wall,
         "env_steps_per_s": done.size / max(wall, 1e-9),
     }
+
+
+def critic_health(rows: list[dict], gamma: float) -> dict:
+    """Whether the critic has left the returns the run's rewards allow, from the metrics rows so
+    far (the last is the current chunk): no discounted return can exceed max r / (1 - gamma) or
+    fall below min r / (1 - gamma), with r every reward collected so far [m/s], so a batch-mean Q
+    outside [q_low, q_high] is a diverging critic (the collapse of issue 31: mean Q 0.5 -> 8.5
+    with rewards < 0.3 m/s), not a learned value. Returns {q_high, q_low, critic_diverging}
+    (NaN bounds and False before the first update)."""
+    r_hi = max((r.get("reward_max", float("nan")) for r in rows), default=float("nan"))
+    r_lo = min((r.get("reward_min", float("nan")) for r in rows), default=float("nan"))
+    horizon = 1.0 / (1.0 - gamma)
+    q_high, q_low, q = r_hi * horizon, r_lo * horizon, rows[-1]["q_mean"] if rows else float("nan")
+    diverging = bool(np.isfinite(q) and np.isfinite(q_high) and (q > q_high or q < q_low))
+    return {"q_high": q_high, "q_low": q_low, "critic_diverging": diverging}
 
 
 def finished_episodes(stats: dict, chunk: int) -> list[dict]:
@@ -304,6 +321,8 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
     writer = _tensorboard(run)
     episodes = run.episodes()
     prev = run.metrics()
+    rows_so_far = list(prev) if resume else []  # critic_health's reward range covers the whole run
+    warned_divergence = any(r.get("critic_diverging") for r in rows_so_far)
     elapsed0 = prev[-1].get("elapsed_s", 0.0) if (resume and prev) else 0.0
     t_loop = t_launch  # elapsed_s: wall time since the launch (plus the run's time before a resume)
     steps_per_chunk = cfg.train.num_envs * cfg.train.steps_per_chunk
@@ -322,6 +341,15 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
                 stats, chunk, int(ts.env_steps) * cfg.train.num_envs, int(ts.updates), time.time() - t0
             )
             row["elapsed_s"] = elapsed0 + time.time() - t_loop
+            rows_so_far.append(row)
+            row.update(critic_health(rows_so_far, cfg.ddpg.gamma))
+            if row["critic_diverging"] and not warned_divergence:
+                warned_divergence = True
+                log(
+                    f"warning: the critic is diverging at chunk {chunk}: mean Q {row['q_mean']:+.2f} is "
+                    f"outside [{row['q_low']:+.2f}, {row['q_high']:+.2f}], the discounted returns the run's "
+                    "rewards allow (metrics.jsonl: critic_diverging)"
+                )
             row.update(_curve_point(cfg, env, ts, chunk, n_chunks))
             episodes.extend(finished_episodes(stats, chunk))
             run.append_metrics(row)
@@ -333,7 +361,8 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
                 bar.update(
                     row["env_steps"],
                     f"reward {row['reward_mean']:+.3f} success {row['success_rate']:.2f} "
-                    f"q {row['q_mean']:+.2f} {row['env_steps_per_s']:.0f} steps/s",
+                    f"q {row['q_mean']:+.2f}{' DIVERGING' if row['critic_diverging'] else ''} "
+                    f"{row['env_steps_per_s']:.0f} steps/s",
                 )
             if os.environ.get(FAULT_ENV) == str(chunk):
                 os.kill(os.getpid(), signal.SIGKILL)
@@ -364,6 +393,9 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
             "time_to_first_chunk_s": first_step_s,
             "ready_s": ready_s,
             "eval_s": eval_s,
+            # chunks whose mean Q left the range the rewards allow (`critic_health`); null: none
+            "critic_diverging_chunks": [r["chunk"] for r in run.metrics() if r.get("critic_diverging")]
+            or None,
         },
     )
     run.save_eval(result)

@@ -67,6 +67,9 @@ def test_smoke_run_writes_everything(golden):
     assert rows[-1]["updates"] > 0 and sum(r["episodes"] for r in rows) > 0
     losses = json.loads((golden / "pretrain_loss.json").read_text())
     assert losses[-1] < losses[0]
+    for r in rows:  # the critic's health beside every row, and in eval.json
+        assert isinstance(r["critic_diverging"], bool) and r["reward_min"] <= r["reward_max"]
+    assert "critic_diverging_chunks" in ev
 
 
 def test_sigkill_then_resume_is_bitwise_identical(golden, tmp_path):
@@ -297,6 +300,25 @@ def test_seeds_summary_statistics():
     evals[1]["mean_params_mud"] = [None]
     evals[2]["mean_params_mud"] = [None]
     assert np.isnan(training.seeds_summary(evals)["mean_params_mud"][0])
+
+
+def test_critic_health_flags_a_mean_q_no_return_of_the_rewards_allows():
+    """With rewards in [-0.1, 0.3] m/s so far and gamma 0.9, a discounted return lies in [-1, 3]:
+    mean Q 2.5 is healthy, 8.5 (issue 31's collapse) and -1.5 are diverging; the bound covers every
+    row so far, not only the current chunk; before any update (NaN Q) nothing is flagged."""
+    from salamander_mjx import training
+
+    rows = [{"reward_max": 0.3, "reward_min": -0.1, "q_mean": float("nan")}]
+    assert training.critic_health(rows, 0.9)["critic_diverging"] is False
+    rows.append({"reward_max": 0.2, "reward_min": 0.0, "q_mean": 2.5})
+    h = training.critic_health(rows, 0.9)
+    assert h["q_high"] == pytest.approx(3.0) and h["q_low"] == pytest.approx(-1.0)
+    assert h["critic_diverging"] is False
+    for q in (8.5, -1.5):
+        rows[-1]["q_mean"] = q
+        assert training.critic_health(rows, 0.9)["critic_diverging"] is True
+    rows[-1]["q_mean"] = 2.9
+    assert training.critic_health(rows[1:], 0.9)["critic_diverging"] is True  # bound 2.0 without row 0
 
 
 def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path, cli):
