@@ -2,11 +2,12 @@
 
     python -m experiments.evaluate RUN_DIR [--episodes N] [--out FILE]
 
-Runs the deterministic actor, the fixed PAPER_GROUND gait and the best fixed switch on the same
-starts (the run's config and seed; `--episodes` overrides train.eval_episodes), as the training's
-own evaluation did (`salamander_mjx.training.reevaluate`). Writes FILE (default
-RUN_DIR/reeval.json), prints the success rates with their standard errors and, with the run's
-own episode count, whether the figures equal its eval.json.
+Runs the deterministic actor, the fixed PAPER_GROUND gait, the best fixed switch and the
+pre-trained actor the run started from on the same starts (the run's config and seed;
+`--episodes` overrides train.eval_episodes), as the training's own evaluation did
+(`salamander_mjx.training.reevaluate`). Writes FILE (default RUN_DIR/reeval.json), prints the
+success rates with their standard errors and, with the run's own episode count, whether the
+figures equal its eval.json.
 """
 
 from __future__ import annotations
@@ -55,12 +56,15 @@ def main(argv=None) -> int:
     n = result["eval_episodes"]
     print(
         f"{n} episodes: policy {result['success_rate']:.3f} +- {result['success_se']:.3f}, PAPER_GROUND "
-        f"{result['baseline_success_rate']:.3f}, best fixed switch {result['oracle_success_rate']:.3f}; "
+        f"{result['baseline_success_rate']:.3f}, best fixed switch {result['oracle_success_rate']:.3f}, "
+        f"pre-trained actor {result['pretrained_success_rate']:.3f}; "
         f"wrote {out}"
     )
     saved = rundir.RunDir(args.run).eval()
     if saved is not None and saved.get("eval_episodes") == n:
         fresh = rundir.load_json(out)
+        # a run trained before eval.json reported the pre-trained actor is compared on what it holds
+        fresh["policies"] = {k: v for k, v in fresh["policies"].items() if k in saved.get("policies", {})}
         same = all(saved.get(k) == fresh.get(k) for k in COMPARED)
         print(f"eval.json: {'identical figures' if same else 'DIFFERENT figures'}")
     return 0

@@ -160,9 +160,13 @@ def load_run(run_dir) -> dict:
     return RunDir(run_dir).load()
 
 
-def load_actor(path) -> list:
+def load_actor(path, part: str = "actor") -> list:
     """The actor weights of a run: `path` is a run directory (latest checkpoint), its
-    `checkpoints/` folder or a checkpoint `.npz`. Read by name (ACTOR_PREFIX/<i>/w, b)."""
+    `checkpoints/` folder or a checkpoint `.npz`. Read by name (ACTOR_PREFIX/<i>/w, b).
+    part "anchor": the frozen pre-trained actor the run started from (`DDPGState.anchor`)."""
+    if part not in ("actor", "anchor"):
+        raise ValueError(f"policy: part={part!r}; allowed: 'actor' (trained) or 'anchor' (pre-trained)")
+    prefix = ACTOR_PREFIX.rsplit("/", 1)[0] + "/" + part
     p = pathlib.Path(path)
     if p.is_dir():
         npz = checkpoint.latest(p / "checkpoints" if (p / "checkpoints").is_dir() else p)
@@ -176,15 +180,13 @@ def load_actor(path) -> list:
         raise ValueError(f"policy: {str(path)!r} is neither a run directory nor a checkpoint .npz")
     manifest = json.loads(npz.with_suffix(".json").read_text())
     n_layers = sum(
-        1 for name in manifest["names"] if name.startswith(ACTOR_PREFIX + "/") and name.endswith("/w")
+        1 for name in manifest["names"] if name.startswith(prefix + "/") and name.endswith("/w")
     )
-    names = [f"{ACTOR_PREFIX}/{i}/{k}" for i in range(n_layers) for k in ("w", "b")]
+    names = [f"{prefix}/{i}/{k}" for i in range(n_layers) for k in ("w", "b")]
     leaves = checkpoint.read_leaves(npz, names)
     if n_layers == 0 or len(leaves) != len(names):
-        raise ValueError(f"policy: checkpoint {npz} holds no complete actor ({ACTOR_PREFIX}/<i>/w, b)")
-    return [
-        {"w": leaves[f"{ACTOR_PREFIX}/{i}/w"], "b": leaves[f"{ACTOR_PREFIX}/{i}/b"]} for i in range(n_layers)
-    ]
+        raise ValueError(f"policy: checkpoint {npz} holds no complete actor ({prefix}/<i>/w, b)")
+    return [{"w": leaves[f"{prefix}/{i}/w"], "b": leaves[f"{prefix}/{i}/b"]} for i in range(n_layers)]
 
 
 class Stages:

@@ -150,9 +150,17 @@ def _eval_entry(ev: dict, name: str) -> dict:
     }
 
 
-def eval_report(cfg: C.Config, ev: dict, base: dict, extra: dict, oracle: dict | None = None) -> dict:
-    """eval.json: the policy (`ev`) beside the fixed PAPER_GROUND gait (`base`) and the best fixed
-    terrain switch (`oracle`, `policy.load("best_switch")`), all on the same paired starts.
+def eval_report(
+    cfg: C.Config,
+    ev: dict,
+    base: dict,
+    extra: dict,
+    oracle: dict | None = None,
+    pretrained: dict | None = None,
+) -> dict:
+    """eval.json: the policy (`ev`) beside the fixed PAPER_GROUND gait (`base`), the best fixed
+    terrain switch (`oracle`, `policy.load("best_switch")`) and the pre-trained actor the run
+    started from (`pretrained`: what DDPG added is the difference), all on the same starts.
 
     Top-level keys summarise (success_rate, baseline_*, oracle_*, each with its binomial standard
     error); `policies` holds every outcome, time to target and the mean CPG parameters per terrain
@@ -162,6 +170,8 @@ def eval_report(cfg: C.Config, ev: dict, base: dict, extra: dict, oracle: dict |
     entries = {"policy": _eval_entry(ev, "policy"), "paper_ground": _eval_entry(base, "PAPER_GROUND")}
     if oracle is not None:
         entries["oracle"] = _eval_entry(oracle, "best fixed switch (policy.load('best_switch'))")
+    if pretrained is not None:
+        entries["pretrained"] = _eval_entry(pretrained, "pre-trained actor (no DDPG update)")
     p, b = entries["policy"], entries["paper_ground"]
     out = {
         "success_rate": p["success_rate"],
@@ -190,6 +200,13 @@ def eval_report(cfg: C.Config, ev: dict, base: dict, extra: dict, oracle: dict |
             oracle_success_se=o["success_se"],
             oracle_outcome=o["outcome"],
             oracle_flipped_rate=o["flipped_rate"],
+        )
+    if pretrained is not None:
+        q = entries["pretrained"]
+        out.update(
+            pretrained_success_rate=q["success_rate"],
+            pretrained_success_se=q["success_se"],
+            pretrained_mean_params_mud=q["mean_params_mud"],
         )
     return {**out, "policies": entries, **extra}
 
@@ -379,13 +396,14 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
             writer.close()
 
     t_eval = time.time()
-    ev, base, oracle = final_evaluation(cfg, ts.ddpg.actor, env)
+    ev, base, oracle, pre = final_evaluation(cfg, ts.ddpg.actor, env, pretrained=ts.ddpg.anchor)
     eval_s = time.time() - t_eval
     result = eval_report(
         cfg,
         ev,
         base,
         oracle=oracle,
+        pretrained=pre,
         extra={
             "env_steps": int(ts.env_steps) * cfg.train.num_envs,
             "updates": int(ts.updates),
@@ -403,26 +421,34 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
     log(
         f"eval: success_rate {result['success_rate']:.2f} "
         f"+- {result['success_se']:.2f} (PAPER_GROUND {result['baseline_success_rate']:.2f}, best fixed "
-        f"switch {result['oracle_success_rate']:.2f}) "
+        f"switch {result['oracle_success_rate']:.2f}, "
+        f"pre-trained actor {result['pretrained_success_rate']:.2f}) "
         f"over {cfg.train.eval_episodes} episodes, upside down in {result['flipped_rate']:.2f} "
         f"(baseline {result['baseline_flipped_rate']:.2f}); wrote {run.path}/eval.json"
     )
     return result
 
 
-def final_evaluation(cfg: C.Config, actor_weights, env=None):
+def final_evaluation(cfg: C.Config, actor_weights, env=None, pretrained=None):
     """The run's evaluation: the deterministic actor, the fixed PAPER_GROUND gait and the best
     fixed switch in one batched rollout on the same `train.eval_episodes` starts (drawn from
-    `cfg.seed`); returns the three `evaluation.evaluate` dicts. Deterministic: the same weights and
-    config give the same figures."""
+    `cfg.seed`), and, given its weights, the `pretrained` actor on the same starts in a rollout of
+    its own (so the first three figures do not depend on whether it is evaluated: XLA's CPU kernels
+    round differently at another batch size). Returns the four `evaluation.evaluate` dicts (the
+    fourth None without `pretrained`). Deterministic: the same weights and config give the same
+    figures."""
     from salamander_mjx import evaluation, policy
 
-    return evaluation.evaluate(
+    ev, base, oracle = evaluation.evaluate(
         cfg,
         [policy.actor(actor_weights), policy.load("paper_ground"), policy.load("best_switch")],
         cfg.train.eval_episodes,
         env=env,
     )
+    pre = None
+    if pretrained is not None:
+        pre = evaluation.evaluate(cfg, policy.actor(pretrained), cfg.train.eval_episodes, env=env)
+    return ev, base, oracle, pre
 
 
 def reevaluate(run_dir, episodes: int | None = None) -> dict:
@@ -436,8 +462,10 @@ def reevaluate(run_dir, episodes: int | None = None) -> dict:
     if episodes is not None:
         data = {**data, "train": {**data["train"], "eval_episodes": int(episodes)}}
     cfg = C.from_dict(data)
-    ev, base, oracle = final_evaluation(cfg, rundir.load_actor(run.path))
-    return eval_report(cfg, ev, base, oracle=oracle, extra={})
+    ev, base, oracle, pre = final_evaluation(
+        cfg, rundir.load_actor(run.path), pretrained=rundir.load_actor(run.path, "anchor")
+    )
+    return eval_report(cfg, ev, base, oracle=oracle, pretrained=pre, extra={})
 
 
 def _curve_point(cfg: C.Config, env, ts, chunk: int, n_chunks: int) -> dict:
@@ -552,6 +580,7 @@ def seeds_summary(evals: dict) -> dict:
         "success_se",
         "baseline_success_rate",
         "oracle_success_rate",
+        "pretrained_success_rate",
         "flipped_rate",
         "mean_time_to_target_s",
         "eval_episodes",
@@ -563,6 +592,7 @@ def seeds_summary(evals: dict) -> dict:
         "success_rate": stats("success_rate"),
         "baseline_success_rate": stats("baseline_success_rate"),
         "oracle_success_rate": stats("oracle_success_rate"),
+        "pretrained_success_rate": stats("pretrained_success_rate"),
         "wall_time_s": stats("wall_time_s"),
         "per_seed": {str(s): {k: evals[s].get(k) for k in keep} for s in seeds},
         "mean_params_mud": _mean_over_seeds([evals[s]["mean_params_mud"] for s in seeds]),

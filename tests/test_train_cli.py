@@ -52,7 +52,8 @@ def test_smoke_run_writes_everything(golden):
     ):
         assert k in ev
     assert len(ev["mean_params_ground"]) == 26
-    assert set(ev["policies"]) == {"policy", "paper_ground", "oracle"}
+    assert set(ev["policies"]) == {"policy", "paper_ground", "oracle", "pretrained"}
+    assert 0.0 <= ev["pretrained_success_rate"] <= 1.0
     for entry in ev["policies"].values():  # every outcome, the s.e., time to target, params per terrain
         assert set(entry["outcome"]) == {"reached", "left_side", "behind", "bad_state", "time_limit"}
         assert abs(sum(entry["outcome"].values()) - 1.0) < 1e-6
