@@ -17,3 +17,6 @@ robot:
   servo_no_load_speed: 0.0
 task:
   max_girdle_speed: 3.0
+# The learner as v2's results were measured (before 2026-12-22): the anchor held the drive in mud too.
+ddpg:
+  anchor_drive_mud_factor: 1.0

@@ -256,12 +256,15 @@ class DDPGConfig:
                                     "the anchor's weight on the drive is anchor_weight x this (0: the "
                                     "drive is free to follow the critic; the other 25 keep anchor_weight)",
                                     0.0, 1e3)
-    anchor_drive_mud_factor: float = _f(1.0,
+    anchor_drive_mud_factor: float = _f(0.0,
                                         "the anchor's weight on the drive at states the pre-training set "
                                         "does not cover (mud: the pre-trained mud drive is an extrapolation "
                                         "of the ground's, not Table 1's 2.49) is anchor_weight x this; "
                                         "on firm ground it stays anchor_weight x anchor_drive_factor, "
-                                        "the other 25 keep anchor_weight everywhere", 0.0, 1e3)
+                                        "the other 25 keep anchor_weight everywhere (0: the critic alone "
+                                        "sets the mud drive; course v3, seeds 0-2: success 0.97, 0.98, 1.00 "
+                                        "and mud drive 1.9-2.1, against 0.78, 0.92, 1.00 and 2.8-3.0 at 1)",
+                                        0.0, 1e3)
     critics: int = _f(2, "critics: 1 (DDPG) or 2 (a pair; TD targets use the smaller target Q, clipped "
                       "double-Q as in TD3: 0.30 vs 0.23 success)", choices=(1, 2))
     critic_warmup_updates: int = _f(2560, "gradient updates that train only the critic; the actor keeps its "

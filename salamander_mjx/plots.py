@@ -514,24 +514,28 @@ def sweep_compare(dfs: dict, g: str, value: str = "mean_speed_mud"):
 
 
 def seeds_success(summary: dict):
-    """Success per seed of a multi-seed run (`training.seeds_summary`): the policy, PAPER_GROUND
-    and the best fixed switch on each seed's eval starts, bars with 1 binomial s.e."""
+    """Success per seed of a multi-seed run (`training.seeds_summary`): the policy, the
+    pre-trained actor it started from (where eval.json has it), PAPER_GROUND and the best fixed
+    switch on each seed's eval starts, bars with 1 binomial s.e."""
     plt = _plt()
     seeds = summary["seeds"]
     per = summary["per_seed"]
     x = np.arange(len(seeds))
-    fig, ax = plt.subplots(figsize=(max(5, 1.4 * len(seeds) + 2), 4))
-    for j, (key, label, color) in enumerate(
-        (
-            ("success_rate", "policy", "tab:blue"),
-            ("baseline_success_rate", "PAPER_GROUND", "gray"),
-            ("oracle_success_rate", "best fixed switch", "saddlebrown"),
-        )
-    ):
+    fig, ax = plt.subplots(figsize=(max(5, 1.6 * len(seeds) + 2), 4))
+    bars = [
+        ("success_rate", "policy", "tab:blue"),
+        ("pretrained_success_rate", "pre-trained actor (no DDPG)", "tab:cyan"),
+        ("baseline_success_rate", "PAPER_GROUND", "gray"),
+        ("oracle_success_rate", "best fixed switch", "saddlebrown"),
+    ]
+    bars = [b for b in bars if any(per[str(s)].get(b[0]) is not None for s in seeds)]
+    width = 0.8 / len(bars)
+    for j, (key, label, color) in enumerate(bars):
         rates = np.array([np.nan if per[str(s)].get(key) is None else per[str(s)][key] for s in seeds], float)
         n = np.array([per[str(s)]["eval_episodes"] for s in seeds], float)
         se = np.sqrt(np.clip(rates * (1 - rates), 0, None) / n)
-        ax.bar(x + (j - 1) * 0.27, rates, 0.27, yerr=se, capsize=3, color=color, label=label)
+        off = (j - (len(bars) - 1) / 2) * width
+        ax.bar(x + off, rates, width, yerr=se, capsize=3, color=color, label=label)
     ax.set_xticks(x, [f"seed {s}" for s in seeds])
     ax.set_ylim(0, 1)
     ax.set_ylabel("reached the target (eval episodes; bars 1 s.e.)")

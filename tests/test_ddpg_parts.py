@@ -231,13 +231,17 @@ def test_anchor_on_the_drive_in_mud_only_where_pretraining_taught_it():
     """`ddpg.anchor_drive_mud_factor`: at mud states (the env's `pretrain_coverage` 0) the drive's
     anchor weight is anchor_weight x that factor, on firm ground it is unchanged, and the other 25
     weights are the same on both; the loss is the per-state weighted sum. Equal factors give no
-    untaught weight at all (the default run's arithmetic)."""
+    untaught weight at all (course v2's learner), and so does no anchor (the paper's)."""
     import salamander_mjx as sm
     from salamander_mjx.ddpg import train as ddpg_train
     from salamander_mjx.env import SalamanderEnv, make_observation
 
     drive = ACTION_SPEC.exploration
-    assert ddpg_train.hyperparams(sm.load_config("default"), ACTION_SPEC).anchor_weight_untaught is None
+    for name in ("mud_v2", "paper"):
+        assert ddpg_train.hyperparams(sm.load_config(name), ACTION_SPEC).anchor_weight_untaught is None
+    default = ddpg_train.hyperparams(sm.load_config("default"), ACTION_SPEC)
+    assert float(default.anchor_weight_untaught[drive]) == 0.0  # the default: no anchor on the mud drive
+    assert float(default.anchor_weight[drive]) == 0.25
     cfg = sm.load_config("default", ["ddpg.anchor_weight=0.5", "ddpg.anchor_drive_mud_factor=0.2"])
     hp = ddpg_train.hyperparams(cfg, ACTION_SPEC)
     w, wu = np.asarray(hp.anchor_weight), np.asarray(hp.anchor_weight_untaught)

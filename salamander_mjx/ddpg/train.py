@@ -49,12 +49,12 @@ def hyperparams(cfg: Config, spec) -> learner.Hyperparams:
     """The traced hyper-parameters; the anchor weight per action dimension [act]: `anchor_weight`,
     times `anchor_drive_factor` on the explored action (the drive) of the env's action `spec`; at
     states the pre-training set does not cover, times `anchor_drive_mud_factor` on the drive
-    (`anchor_weight_untaught`, None where the two factors are equal)."""
+    (`anchor_weight_untaught`, None where the two factors are equal or there is no anchor)."""
     d = cfg.ddpg
     weight = np.full(len(spec.names), d.anchor_weight, np.float32)
     weight[spec.exploration] *= d.anchor_drive_factor
     untaught = None  # the same weight everywhere: the default run's arithmetic is unchanged
-    if d.anchor_drive_mud_factor != d.anchor_drive_factor:
+    if d.anchor_weight > 0 and d.anchor_drive_mud_factor != d.anchor_drive_factor:
         untaught = weight.copy()
         untaught[spec.exploration] = d.anchor_weight * d.anchor_drive_mud_factor
         untaught = jnp.asarray(untaught)
