@@ -193,21 +193,13 @@ def eval_report(
         "paper_ground": _listify(cpg.PAPER_GROUND),
         "paper_mud": _listify(cpg.PAPER_MUD),
     }
-    if oracle is not None:
-        o = entries["oracle"]
-        out.update(
-            oracle_success_rate=o["success_rate"],
-            oracle_success_se=o["success_se"],
-            oracle_outcome=o["outcome"],
-            oracle_flipped_rate=o["flipped_rate"],
-        )
-    if pretrained is not None:
-        q = entries["pretrained"]
-        out.update(
-            pretrained_success_rate=q["success_rate"],
-            pretrained_success_se=q["success_se"],
-            pretrained_mean_params_mud=q["mean_params_mud"],
-        )
+    summarised = {  # top-level copies of these policies' figures, as <name>_<field>
+        "oracle": ("success_rate", "success_se", "outcome", "flipped_rate"),
+        "pretrained": ("success_rate", "success_se", "mean_params_mud"),
+    }
+    for name, fields in summarised.items():
+        if name in entries:
+            out.update({f"{name}_{f}": entries[name][f] for f in fields})
     return {**out, "policies": entries, **extra}
 
 
