@@ -71,16 +71,30 @@ def test_chunking_agrees_to_float32_rounding(chunked_df, grid_df):
 
 
 def test_policy_with_constant_output_equals_fixed_gait(small_cfg, grid_df):
-    """An actor whose last layer is zero and whose bias decodes to PAPER_GROUND is that fixed gait."""
+    """An actor whose last layer is zero is the fixed gait of its constant output: the same
+    rollout, bit for bit, as `Policy(fixed)` with that action. Its bias decodes to PAPER_GROUND
+    to float32 rounding of the output heads (~1e-7), and on firm ground that is PAPER_GROUND's
+    progress to 1e-5 m. In v3's all-mud rows it is not: the heads' rounding moves 0.4 s of
+    progress by up to ~2e-4 m on some hosts (measured 2026-12-22 on an AMD EPYC host: 0.00249
+    against 0.00229 m), the liquefaction threshold (breakdown exponent 20) amplifying it."""
     import jax
+    import jax.numpy as jnp
+
+    from salamander_mjx import policy
 
     actor = networks.actor_init(jax.random.PRNGKey(1), 7, 26)
     a = np.asarray(cpg.to_action(cpg.PAPER_GROUND), np.float64)
     # the inverse of the output heads:
     z = np.where(sm.env.ACTION_SPEC.tanh_heads, np.arctanh(a), np.log((1 + a) / (1 - a)))
     actor[-1] = {"w": np.zeros_like(actor[-1]["w"]), "b": z.astype(np.float32)}
-    df = sm.sweep(small_cfg, actor, DUR, mud_friction=[0.2, 0.9], mud_start=[-1.0, 5.0])
-    np.testing.assert_allclose(df["progress"], grid_df["progress"], atol=1e-4)
+    out = networks.actor_apply(actor, jnp.zeros((1, 7)), sm.env.ACTION_SPEC.tanh_heads)[0]
+    np.testing.assert_allclose(np.asarray(out), a, rtol=0, atol=1e-6)
+    grid = {"mud_friction": [0.2, 0.9], "mud_start": [-1.0, 5.0]}
+    df = sm.sweep(small_cfg, actor, DUR, **grid)
+    same = sm.sweep(small_cfg, policy.Policy(out, "fixed", "its output"), DUR, **grid)
+    np.testing.assert_array_equal(df["progress"], same["progress"])
+    ground = (df["mud_start"] > 0).to_numpy()
+    np.testing.assert_allclose(df["progress"][ground], grid_df["progress"][ground], rtol=0, atol=1e-5)
     assert df.attrs["controller"] == "policy"
 
 
