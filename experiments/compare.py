@@ -47,7 +47,6 @@ LABELS = {
 FIXED = ("best_switch", "paper_ground", "paper_switch")
 TARGET = 0.8
 HALF = 0.5  # the verdict's fallback threshold when no learner reaches TARGET
-DIFFERENTIABLE = ["sim.iterations=1", "sim.cone=pyramidal", "sim.ctrl_dt=0.1"]
 
 
 def main(argv=None) -> int:
@@ -88,10 +87,11 @@ def main(argv=None) -> int:
         ap.error(f"--episodes is {episodes}; expected a positive count")
     set_cpu_devices()
     setup_jax()
+    from salamander_mjx.config import DIFFERENTIABLE  # the differentiable mode's overrides
     name = args.config or ("smoke" if args.quick else "default")
     overrides = args.overrides
     cfg = cli_config(name, overrides)
-    grad_cfg = cli_config(name, overrides + DIFFERENTIABLE)
+    grad_cfg = cli_config(name, [*DIFFERENTIABLE, *overrides])
     if cfg is None or grad_cfg is None:
         return 2
     from salamander_mjx import adaptation
@@ -268,7 +268,7 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
             "ddpg": C.to_dict(cfg)["ddpg"],
             "sac": brax_agents.settings("sac", cfg),
             "ppo": brax_agents.settings("ppo", cfg),
-            "gradient": vars(acfg) | {"physics": DIFFERENTIABLE},
+            "gradient": vars(acfg) | {"physics": list(C.DIFFERENTIABLE)},
         },
         "table": table,
         "curves": curves,

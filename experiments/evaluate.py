@@ -65,7 +65,8 @@ def main(argv=None) -> int:
         fresh = rundir.load_json(out)
         # a run trained before eval.json reported the pre-trained actor is compared on what it holds
         fresh["policies"] = {k: v for k, v in fresh["policies"].items() if k in saved.get("policies", {})}
-        same = all(saved.get(k) == fresh.get(k) for k in COMPARED)
+        keys = COMPARED + tuple(k for k in saved if k.startswith("mean_params_") and k not in COMPARED)
+        same = all(saved.get(k) == fresh.get(k) for k in keys)
         print(f"eval.json: {'identical figures' if same else 'DIFFERENT figures'}")
     return 0
 

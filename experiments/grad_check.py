@@ -23,7 +23,8 @@ import numpy as np
 
 from experiments._setup import cli_config, set_cpu_devices, setup_jax
 
-DIFFERENTIABLE = ["sim.iterations=1", "sim.cone=pyramidal", "sim.ctrl_dt=0.1", "terrain.mud_start=-10"]
+
+CHECK_COURSE = ["terrain.mud_start=-10"]  # mud from the start: the gradients measured are the mud's
 
 
 def main(argv=None) -> int:
@@ -49,9 +50,10 @@ def main(argv=None) -> int:
         ap.error(f"--horizons is {args.horizons!r}; expected positive seconds")
     set_cpu_devices()
     setup_jax()
+    from salamander_mjx.config import DIFFERENTIABLE  # the differentiable mode's overrides
     from salamander_mjx import gradients
 
-    cfg = cli_config(args.config, [*DIFFERENTIABLE, *args.overrides])
+    cfg = cli_config(args.config, [*DIFFERENTIABLE, *CHECK_COURSE, *args.overrides])
     if cfg is None:
         return 2
     if not args.no_strict:

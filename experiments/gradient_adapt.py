@@ -23,7 +23,6 @@ import time
 
 from experiments._setup import cli_config, set_cpu_devices, setup_jax
 
-DIFFERENTIABLE = ["sim.iterations=1", "sim.cone=pyramidal", "sim.ctrl_dt=0.1"]
 
 
 def main(argv=None) -> int:
@@ -49,8 +48,9 @@ def main(argv=None) -> int:
         ap.error(f"--episodes is {args.episodes}; expected a positive count")
     set_cpu_devices()
     setup_jax()
+    from salamander_mjx.config import DIFFERENTIABLE  # the differentiable mode's overrides
     cfg = cli_config(args.config, args.overrides)
-    grad_cfg = cli_config(args.config, DIFFERENTIABLE + args.overrides)
+    grad_cfg = cli_config(args.config, [*DIFFERENTIABLE, *args.overrides])
     if cfg is None or grad_cfg is None:
         return 2
     from salamander_mjx import adaptation, cpg, evaluation, plots, policy, report, rundir

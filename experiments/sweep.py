@@ -100,7 +100,8 @@ def main(argv=None) -> int:
     from salamander_mjx import plots
 
     plots.save_sweep_figures(df, out)
-    cols = [*grid, "progress", "mean_speed_ground", "mean_speed_mud", "reached", "time_to_target"]
+    speeds = [c for c in df.columns if c.startswith("mean_speed_")]  # one per terrain kind
+    cols = [*grid, "progress", *speeds, "reached", "time_to_target"]
     with __import__("pandas").option_context("display.width", 160, "display.max_rows", 40):
         print(df[cols].to_string(index=False, float_format=lambda x: f"{x:.4f}"))
     print(f"wrote {out}/sweep.csv and plots in {wall:.1f} s", flush=True)

@@ -173,10 +173,12 @@ def probe_observations():
     import jax
     import jax.numpy as jnp
 
+    from salamander_mjx import env as env_lib
+
     u = jax.random.uniform(jax.random.PRNGKey(7), (8, 4), minval=-1.0, maxval=1.0)
-    mud = (jnp.arange(8) % 2)[:, None].astype(jnp.float32)
-    scale = jnp.array([2.0, 4.0, 0.3, 0.3])  # x, y [m], vx, vy [m/s]
-    return jnp.concatenate([1.0 - mud, mud, jnp.zeros_like(mud), u * scale], axis=1)
+    kind = jnp.arange(8, dtype=jnp.int32) % 2  # ground, mud, ground, ...
+    xy_vel = u * jnp.array([2.0, 4.0, 0.3, 0.3])  # x, y [m], vx, vy [m/s]
+    return jax.vmap(env_lib.make_observation)(kind, xy_vel[:, :2], xy_vel[:, 2:])
 
 
 def checkpoints(out) -> list[tuple[int, pathlib.Path]]:

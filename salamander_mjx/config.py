@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import yaml
 
-from salamander_mjx.constants import SOLIMP_DMAX
+from salamander_mjx.constants import SOLIMP_DMAX, TERRAIN_KINDS, TERRAIN_SLOTS
 
 CONFIG_DIR = pathlib.Path(__file__).resolve().parent.parent / "configs"
 
@@ -197,6 +197,13 @@ class TaskConfig:
                                   0.1, 100.0)
     behind_limit: float = _f(1.0,
                              "episode ends if the robot goes this far behind the start line [m]", 0.0, 100.0)
+    terrain_kinds: str = _f("ground,mud",
+                            "the terrain kinds the observation's one-hot names, in slot order, "
+                            "comma-separated: ground and mud first, then at most one more of "
+                            + ", ".join(TERRAIN_KINDS[2:])
+                            + " (`constants.TERRAIN_KINDS`; the flag is the last listed kind that holds "
+                            "under the fore girdle). Evaluation, sweeps and reports give their per-terrain "
+                            "figures for each")
     reward: str = _f("progress",
                      "per-step reward [m/s]. progress: (dy - d|x|) / dt, forward speed minus the rate "
                      "of moving away from the centre line (its sum telescopes to y - |x|, so sway within a "
@@ -407,8 +414,35 @@ def _build(cls, data: dict, prefix: str):
     return cls(**kwargs)
 
 
+DIFFERENTIABLE = ("sim.iterations=1", "sim.cone=pyramidal", "sim.ctrl_dt=0.1")
+"""The differentiable mode as overrides, for `load_config(name, [*DIFFERENTIABLE, *overrides])`
+(a user's overrides come after it and win; `gradients.require_differentiable` then refuses a
+config jax.grad cannot go through): MJX's solver loop is reverse-differentiable at one iteration,
+the elliptic cone gives NaN gradients at zero slip, and 0.1 s control steps keep the backward
+pass's memory in bounds (docs/gradients.md)."""
+
+
+def terrain_kinds(cfg: Config) -> tuple[str, ...]:
+    """`task.terrain_kinds` as a tuple of names, in one-hot slot order (validated by `from_dict`)."""
+    return tuple(k.strip() for k in cfg.task.terrain_kinds.split(","))
+
+
+def _check_terrain_kinds(text: str) -> None:
+    kinds = tuple(k.strip() for k in text.split(","))
+    allowed = (
+        f"'ground,mud', optionally followed by one of {', '.join(TERRAIN_KINDS[2:])} "
+        f"(at most {TERRAIN_SLOTS} kinds, each once)"
+    )
+    unknown = [k for k in kinds if k not in TERRAIN_KINDS]
+    if unknown:
+        raise ConfigError(f"task.terrain_kinds={text!r}: unknown kind {unknown[0]!r}; allowed: {allowed}")
+    if kinds[:2] != ("ground", "mud") or len(set(kinds)) != len(kinds) or len(kinds) > TERRAIN_SLOTS:
+        raise ConfigError(f"task.terrain_kinds={text!r}: not allowed; allowed: {allowed}")
+
+
 def _cross_checks(cfg: Config) -> None:
     s, t, c = cfg.sim, cfg.terrain, cfg.cpg
+    _check_terrain_kinds(cfg.task.terrain_kinds)
     ratio = s.ctrl_dt / s.sim_dt
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
         raise ConfigError(

@@ -34,3 +34,10 @@ SOLIMP_DMAX = 0.95
 """Largest impedance d of the robot's contacts (solimp 0.9 0.95 0.001, MuJoCo's default)."""
 
 MUD_STATE_SIZE = 8  # mjx.Data.userdata per env: the mud under each foot (terrain.MUD_STATE_SIZE)
+
+TERRAIN_KINDS = ("ground", "mud", "edge")
+"""Terrain kinds the observation's one-hot can name (`task.terrain_kinds` picks them, in slot order;
+3 slots, as the paper's state): ground (firm ground: wherever no later kind holds), mud (the mud's
+blend weight s(y) above 0.5), edge (inside either ground-to-mud ramp, 0 < s(y) < 1)."""
+TERRAIN_SLOTS = 3
+"""Slots of the observation's terrain one-hot (the paper's 7-d state: 3 + x, y, vx, vy)."""

@@ -1,10 +1,11 @@
 """The salamander Brax env: CPG ODE, PD servos, MJX contact physics and mud in one jitted step.
 
 This module owns the env's schema; nothing outside it indexes an observation by number:
-  observation [7]  one-hot terrain under the fore girdle (3: ground, mud, unused; `terrain_y`),
-                   then x, y [m] and vx, vy [m/s] of the girdle midpoint (velocity averaged over the control
-                   interval). Read it with `on_ground`, `in_mud`, `girdle_xy`, `girdle_y`,
-                   `girdle_velocity`.
+  observation [7]  one-hot terrain kind under the fore girdle (3 slots: the env's `terrain_kinds`,
+                   `task.terrain_kinds`: ground, mud and an optional third; `terrain_y`), then x, y [m]
+                   and vx, vy [m/s] of the girdle midpoint (velocity averaged over the control
+                   interval). Read it with `terrain_slot`, `on_terrain`, `on_ground`, `in_mud`,
+                   `girdle_xy`, `girdle_y`, `girdle_velocity`.
   action [26]      the CPG parameters of Table 1 normalized to [-1, 1] (`ACTION_SPEC`,
                    `cpg.from_action`).
   outcome          `info["outcome"]`, an int32 code of `OUTCOMES` set on the step that ends an
@@ -44,19 +45,32 @@ from mujoco import mjx
 
 from salamander_mjx import constants as C
 from salamander_mjx import cphysics, cpg, robot, servo, terrain
+from salamander_mjx import config as config_lib
 from salamander_mjx.config import Config, load_config
 
 # ----- observation schema ------------------------------------------------------------------
 OBS_SIZE = 7
-_GROUND, _MUD = 0, 1  # terrain one-hot slots (a third, unused kind follows)
+_GROUND, _MUD = 0, 1  # terrain one-hot slots of the two kinds every course has (`task.terrain_kinds`)
+_SLOTS = C.TERRAIN_SLOTS
 _XY = slice(3, 5)
 _VEL = slice(5, 7)
 
 
 def make_observation(kind: jax.Array, xy: jax.Array, vel: jax.Array) -> jax.Array:
-    """Observation [7] from the terrain kind (int, 0 ground / 1 mud), girdle xy [2] and velocity [2]."""
-    onehot = jax.nn.one_hot(kind, 3, dtype=jnp.float32)
+    """Observation [7] from the terrain kind (int: its slot, 0 ground, 1 mud, 2 the third kind), girdle
+    xy [2] and velocity [2]."""
+    onehot = jax.nn.one_hot(kind, _SLOTS, dtype=jnp.float32)
     return jnp.concatenate([onehot, xy, vel]).astype(jnp.float32)
+
+
+def terrain_slot(obs: jax.Array) -> jax.Array:
+    """[..] int32: the terrain kind's slot (its index in the env's `terrain_kinds`) in obs [.., 7]."""
+    return jnp.argmax(obs[..., :_SLOTS], axis=-1).astype(jnp.int32)
+
+
+def on_terrain(obs: jax.Array, slot: int) -> jax.Array:
+    """[..] bool: the fore girdle is on the terrain kind of `slot` (obs [.., 7])."""
+    return obs[..., slot] > 0.5
 
 
 def on_ground(obs: jax.Array) -> jax.Array:
@@ -145,6 +159,8 @@ class SalamanderEnv(Env):
         self.n_substeps = self.cfg.n_substeps
         self.ctrl_dt = self.n_substeps * self.cfg.sim.sim_dt
         self.terrain_default = terrain.TerrainParams.from_config(self.cfg.terrain)
+        self.terrain_kinds: tuple[str, ...] = config_lib.terrain_kinds(self.cfg)
+        """The terrain kinds of the observation's one-hot, in slot order (`task.terrain_kinds`)."""
         m = self.mj_model
         # Per actuator (ctrl order = idx.joint_qpos order: 6 body, 4 limbs): kp, kv, torque limit.
         self._servo = (
@@ -249,7 +265,7 @@ class SalamanderEnv(Env):
         metrics = {
             "progress": xy[1],
             "speed": zero,
-            "in_mud": terrain.terrain_kind(tp, self.terrain_y(data)).astype(jnp.float32),
+            "in_mud": self._in_mud(tp, data),
             "drive": zero,
             "uprightness": self.uprightness(data),
         }
@@ -393,7 +409,7 @@ class SalamanderEnv(Env):
             **state.metrics,  # keys a wrapper added (Brax's EvalWrapper: "reward") stay
             "progress": xy[1],
             "speed": jnp.linalg.norm(vel),
-            "in_mud": terrain.terrain_kind(tp, self.terrain_y(data)).astype(jnp.float32),
+            "in_mud": self._in_mud(tp, data),
             "drive": params[ACTION_SPEC.exploration],
             "uprightness": self.uprightness(data),
         }
@@ -429,13 +445,9 @@ class SalamanderEnv(Env):
             return self.c_physics.step(data, friction, margin)
         return mjx.step(terrain.apply_to_model(self.mjx_model, tp, self.idx, data), data)
 
-    def integrate(self, u, tp, data, cs, n: int):
-        """`n` substeps; returns (data, cpg state)."""
-        return self._integrate(u, tp, data, cs, n)[:2]
-
     def _integrate(self, u, tp, data, cs, n: int):
-        """`integrate` for one env, also returning the peak |qvel| and girdle speed over the
-        substeps [2] (`_peak`): the CPG's n steps first (it does not depend on the physics), then
+        """`n` physics substeps of one env: (data, cpg state, the peak |qvel| and girdle speed over
+        the substeps [2], `_peak`): the CPG's n steps first (it does not depend on the physics), then
         n physics substeps reading their setpoints. `step_batch` runs the same two scans batched."""
         cs, setpoints = self._cpg_substeps(u, cs, n)
         data, peak = self._physics_substeps(
@@ -478,11 +490,6 @@ class SalamanderEnv(Env):
         girdle = jnp.max(jnp.nan_to_num(jnp.linalg.norm(girdle, axis=-1), nan=jnp.inf))
         return jnp.maximum(peak, jnp.stack([speed, girdle]))
 
-    def servo_targets(self, u: cpg.Unpacked, cs: cpg.CPGState, qpos: jax.Array) -> jax.Array:
-        """Actuator targets [10] for CPG state `cs` (`servo_targets_from`)."""
-        gain = self.cfg.cpg.limb_gain
-        return self.servo_targets_from(cpg.body_setpoints(u, cs), cpg.limb_phase(cs, gain), qpos)
-
     def servo_targets_from(self, body_setpoints: jax.Array, limb_phase: jax.Array, qpos: jax.Array):
         """Actuator targets [10]: body Theta_k (eq. 7), then each limb's q + e (eq. 8), with e the
         limb's lag behind g theta (`limb_lag`) where it lags and 0 (hold) where it runs ahead."""
@@ -523,7 +530,15 @@ class SalamanderEnv(Env):
         return data.xpos[self.idx.girdle_bodies[0], 1]
 
     def _obs(self, tp: terrain.TerrainParams, data, xy: jax.Array, vel: jax.Array) -> jax.Array:
-        return make_observation(terrain.terrain_kind(tp, self.terrain_y(data)), xy, vel)
+        return make_observation(self._terrain_kind(tp, data), xy, vel)
+
+    def _terrain_kind(self, tp: terrain.TerrainParams, data) -> jax.Array:
+        """The terrain kind's slot under the fore girdle (int32; `terrain_kinds`)."""
+        return terrain.terrain_kind(tp, self.terrain_y(data), self.terrain_kinds)
+
+    def _in_mud(self, tp: terrain.TerrainParams, data) -> jax.Array:
+        """1.0 where the terrain flag is mud, else 0.0 (`metrics["in_mud"]`)."""
+        return (self._terrain_kind(tp, data) == _MUD).astype(jnp.float32)
 
 
 LIMB_AHEAD = 0.5 * np.pi

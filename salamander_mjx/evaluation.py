@@ -30,7 +30,7 @@ def _record(step: rollout.Step):
         "alive": step.alive,
         "outcome": nxt.info["outcome"],
         "params": cpg.from_action(step.action),
-        "mud": env_lib.in_mud(step.state.obs),
+        "kind": env_lib.terrain_slot(step.state.obs),
         "xy": env_lib.girdle_xy(nxt.obs),
         "dy": env_lib.girdle_y(nxt.obs) - env_lib.girdle_y(step.state.obs),
         "bad": nxt.info["outcome"] == env_lib.BAD_STATE,
@@ -64,10 +64,10 @@ def evaluate(
       flipped_rate / flipped [n] (a girdle turned upside down at some step; not an outcome of its
       own), progress [n] (y at the episode's end minus at the start [m]; an exploded episode ends
       where it was one step before its reset), time_to_target [n] [s] (nan if not reached),
-      mean_params_ground / mean_params_mud [26] (physical units, Table 1 order; nan if that
-      terrain was never seen), speed_ground / speed_mud [n] (mean forward speed [m/s] over the
-      episode's control steps that began on that terrain; nan if none), trace (xy [T, n, 2],
-      drive [T, n], NaN after each episode's end).
+      and for each terrain kind K of the env (`env.terrain_kinds`: ground, mud, ...):
+      mean_params_K [26] (physical units, Table 1 order; nan if that terrain was never seen) and
+      speed_K [n] (mean forward speed [m/s] over the episode's control steps that began on that
+      terrain; nan if none); trace (xy [T, n, 2], drive [T, n], NaN after each episode's end).
     """
     single = isinstance(policies, Policy)
     pols = (policies,) if single else tuple(policies)
@@ -91,7 +91,7 @@ def evaluate(
 
 def _episode_results(env: SalamanderEnv, o: dict, y0: np.ndarray) -> dict:
     """The `evaluate` dict of one policy from its records (each [T, n, ..])."""
-    alive, mud = o["alive"], o["mud"]
+    alive, kind = o["alive"], o["kind"]
     n = alive.shape[1]
     last = alive.sum(axis=0) - 1  # the step that ended the episode (or the last step)
     ended = o["outcome"][np.maximum(last, 0), np.arange(n)] * (last >= 0)
@@ -117,6 +117,9 @@ def _episode_results(env: SalamanderEnv, o: dict, y0: np.ndarray) -> dict:
             return (o["dy"] * w).sum(axis=0) / (w.sum(axis=0) * env.dt)
 
     drive = env.action_spec.exploration
+    kinds = env.terrain_kinds
+    per_kind = {f"mean_params_{k}": mean_params(kind == i) for i, k in enumerate(kinds)}
+    per_kind.update({f"speed_{k}": speed(kind == i) for i, k in enumerate(kinds)})
     return {
         "success_rate": float(reached.mean()),
         "reached": reached,
@@ -125,10 +128,7 @@ def _episode_results(env: SalamanderEnv, o: dict, y0: np.ndarray) -> dict:
         "flipped": flipped,
         "progress": end_xy[:, 1] - y0,
         "time_to_target": np.where(reached, (last + 1) * env.dt, np.nan),
-        "mean_params_ground": mean_params(~mud),
-        "mean_params_mud": mean_params(mud),
-        "speed_ground": speed(~mud),
-        "speed_mud": speed(mud),
+        **per_kind,
         "trace": {
             "xy": np.where((alive & ~(o["outcome"] == env_lib.BAD_STATE))[..., None], xy, np.nan),
             "drive": np.where(alive, o["params"][:, :, drive], np.nan),

@@ -282,12 +282,13 @@ def sweep_speed(df, g: str):
     plt = _plt()
     grid = df.attrs.get("grid", [g])
     name = df.attrs.get("controller", "")
-    means = df.groupby(g)[["mean_speed_ground", "mean_speed_mud", "progress"]].mean()
+    speed_cols = [c for c in df.columns if c.startswith("mean_speed_")]  # one per terrain kind
+    means = df.groupby(g)[[*speed_cols, "progress"]].mean()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    for col, style, color, label in (
-        ("mean_speed_mud", "o-", "saddlebrown", "in mud"),
-        ("mean_speed_ground", "s-", "green", "on ground"),
-    ):
+    styles = {"mud": ("o-", "saddlebrown", "in mud"), "ground": ("s-", "green", "on ground")}
+    for col in sorted(speed_cols, key=lambda c: c != "mean_speed_mud"):  # mud first, as before
+        kind = col[len("mean_speed_") :]
+        style, color, label = styles.get(kind, ("^-", None, f"on {kind}"))
         if means[col].notna().any():
             a1.plot(means.index, means[col], style, color=color, label=label)
     a1.axhline(0, color="k", lw=0.5)

@@ -5,7 +5,8 @@
     policy.load("best_switch")           ground column on ground, drive BEST_SWITCH_MUD_DRIVE in mud
     policy.load("runs/my-run")           a training run's latest actor (also a checkpoint .npz)
     policy.fixed(params)                 any physical CPG parameter vector [26]
-    policy.by_terrain(ground, mud)       two of them, switched on the observed terrain
+    policy.by_terrain(ground, mud)       two of them, switched on the observed terrain kind
+                                         (`more=` gaits for the env's later kinds)
     policy.actor(weights)                actor MLP weights (list of {"w", "b"}, `ddpg.networks`)
     policy.function(apply, params)       any other network: action = apply(params, obs) (Brax agents)
     policy.act(p, obs)                   action [.., 26] in [-1, 1], inside jitted code
@@ -42,7 +43,9 @@ can be measured against."""
 @struct.dataclass
 class Policy:
     """params: "fixed": action [26] (or [N, 26], one gait per env of a batch of N);
-    "by_terrain": actions [2, 26] (ground row, mud row; or [2, N, 26] per env); "actor": the
+    "by_terrain": actions [K, 26], one row per terrain kind in the observation's slot order
+    (ground, mud, ...; or [K, N, 26] per env); on a kind past its K rows it acts with row 0, the
+    ground gait (a switch on mud, like Table 1's, needs no row for an edge kind); "actor": the
     actor MLP's layers; "function": whatever `apply` takes.
     name: a label for tables and plots.
     apply: "function" only: (params, obs [N, 7]) -> action [N, 26] in [-1, 1], jittable; static
@@ -70,11 +73,17 @@ def fixed(params, name: str = "fixed") -> Policy:
     return Policy(jnp.asarray(cpg.to_action(_check_gait(params)), jnp.float32), "fixed", name)
 
 
-def by_terrain(ground_params, mud_params, name: str = "by_terrain") -> Policy:
+def by_terrain(ground_params, mud_params, name: str = "by_terrain", more=()) -> Policy:
     """A non-learned terrain switch: one fixed gait on ground, another in mud (physical [26]
-    each), e.g. Table 1's two columns."""
-    g, m = fixed(ground_params).params, fixed(mud_params).params
-    return Policy(jnp.stack([g, m]), "by_terrain", name)
+    each), e.g. Table 1's two columns; `more`: gaits for the env's later terrain kinds, in slot
+    order (`task.terrain_kinds`; kinds without one take the ground gait)."""
+    rows = [fixed(p).params for p in (ground_params, mud_params, *more)]
+    if len(rows) > env_lib.C.TERRAIN_SLOTS:
+        raise ValueError(
+            f"policy: by_terrain got {len(rows)} gaits; allowed: at most {env_lib.C.TERRAIN_SLOTS}, "
+            "one per terrain slot of the observation"
+        )
+    return Policy(jnp.stack(rows), "by_terrain", name)
 
 
 def actor(weights, name: str = "policy") -> Policy:
@@ -142,7 +151,10 @@ def _act_one(p: Policy, obs: jax.Array) -> jax.Array:
     if p.kind == "fixed":
         return jnp.broadcast_to(p.params, obs.shape[:-1] + (cpg.N_PARAMS,))
     if p.kind == "by_terrain":
-        return jnp.where(env_lib.in_mud(obs)[..., None], p.params[1], p.params[0])
+        out = p.params[0]
+        for slot in range(1, p.params.shape[0]):
+            out = jnp.where(env_lib.on_terrain(obs, slot)[..., None], p.params[slot], out)
+        return jnp.broadcast_to(out, obs.shape[:-1] + (cpg.N_PARAMS,))
     if p.kind == "actor":
         return networks.actor_apply(p.params, obs, env_lib.ACTION_SPEC.tanh_heads)
     if p.kind == "function":

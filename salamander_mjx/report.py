@@ -47,9 +47,9 @@ ROW_FIELDS = (
     "time_limit",
 )
 """Columns of an outcome row: success rate and its binomial s.e., episode count, mean time to the
-target over the successful episodes [s], mean progress [m], mean forward speed on ground / in mud
-[m/s], fractions upside down at some step, exploded (reset by the guard), left sideways, out of
-time."""
+target over the successful episodes [s], mean progress [m], mean forward speed on each terrain kind
+[m/s] (speed_ground, speed_mud and speed_K of any further kind of the env, `task.terrain_kinds`),
+fractions upside down at some step, exploded (reset by the guard), left sideways, out of time."""
 
 
 def row(name: str, evs: Sequence[dict]) -> dict:
@@ -68,6 +68,11 @@ def row(name: str, evs: Sequence[dict]) -> dict:
     def frac(outcome):
         return float(sum(e["outcome"][outcome] * len(e["reached"]) for e in evs) / n)
 
+    kinds = [k[len("speed_") :] for k in evs[0] if k.startswith("speed_")]  # the env's terrain kinds
+    speeds = {f"speed_{k}": mean_finite(cat(f"speed_{k}")) for k in kinds}
+    params = {
+        f"per_seed_params_{k}": [np.asarray(e[f"mean_params_{k}"]).tolist() for e in evs] for k in kinds
+    }
     return {
         "name": name,
         "label": LABELS.get(name, name),
@@ -76,15 +81,13 @@ def row(name: str, evs: Sequence[dict]) -> dict:
         "episodes": n,
         "time_to_target_s": mean_finite(cat("time_to_target")),
         "progress_m": float(cat("progress").mean()),
-        "speed_ground": mean_finite(cat("speed_ground")),
-        "speed_mud": mean_finite(cat("speed_mud")),
+        **speeds,
         "upside_down": float(cat("flipped").mean()),
         "exploded": frac("bad_state"),
         "left_side": frac("left_side"),
         "time_limit": frac("time_limit"),
         "per_seed_success": [float(e["success_rate"]) for e in evs] if len(evs) > 1 else None,
-        "per_seed_params_ground": [np.asarray(e["mean_params_ground"]).tolist() for e in evs],
-        "per_seed_params_mud": [np.asarray(e["mean_params_mud"]).tolist() for e in evs],
+        **params,
     }
 
 

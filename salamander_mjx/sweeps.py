@@ -24,18 +24,24 @@ from salamander_mjx import env as env_lib
 from salamander_mjx import policy as policy_lib
 from salamander_mjx.config import Config
 
-METRICS = (
-    "progress",
-    "mean_speed_ground",
-    "mean_speed_mud",
-    "reached",
-    "time_to_target",
-    "time_in_mud",
-    "bad_state",
-)
-"""Columns of every sweep: progress [m] toward the target (+y) over the rollout; mean forward (+y)
-speed [m/s] over the control steps that began on ground / in mud (nan if none); reached (bool);
-time_to_target [s] (nan if not reached); time_in_mud [s]; bad_state (count of exploded-state resets)."""
+def metrics(kinds=("ground", "mud")) -> tuple[str, ...]:
+    """Columns of every sweep on an env with terrain `kinds` (`task.terrain_kinds`): progress [m]
+    toward the target (+y) over the rollout; mean_speed_K, the mean forward (+y) speed [m/s] over
+    the control steps that began on each kind K (nan if none); reached (bool); time_to_target [s]
+    (nan if not reached); time_in_K [s] for each kind past ground; bad_state (count of
+    exploded-state resets)."""
+    return (
+        "progress",
+        *(f"mean_speed_{k}" for k in kinds),
+        "reached",
+        "time_to_target",
+        *(f"time_in_{k}" for k in kinds[1:]),
+        "bad_state",
+    )
+
+
+METRICS = metrics()
+"""`metrics()` of the default terrain kinds (ground, mud)."""
 
 
 def check_grid(cfg: Config, grid: dict) -> dict:
@@ -107,42 +113,34 @@ class _Stats(NamedTuple):
 
     dt: float  # control interval [s]
     target: float  # target distance [m]
+    kinds: tuple  # terrain kinds in slot order (`env.terrain_kinds`)
 
     def init(self, s0):
         z = jnp.zeros(s0.done.shape, jnp.float32)
         y0 = env_lib.girdle_y(s0.obs)
-        return {
-            "v_ground": z,
-            "n_ground": z,
-            "v_mud": z,
-            "n_mud": z,
-            "t_reach": jnp.full_like(z, jnp.nan),
-            "bad": z,
-            "p_mud": jnp.zeros(s0.done.shape + (cpg.N_PARAMS,), jnp.float32),
-            "y0": y0,
-            "y": y0,
-        }
+        acc = {}
+        for k in self.kinds:
+            acc.update({f"v_{k}": z, f"n_{k}": z})
+        acc.update({"t_reach": jnp.full_like(z, jnp.nan), "bad": z})
+        for k in self.kinds[1:]:  # the mean CPG parameters past firm ground
+            acc[f"p_{k}"] = jnp.zeros(s0.done.shape + (cpg.N_PARAMS,), jnp.float32)
+        return {**acc, "y0": y0, "y": y0}
 
     def update(self, acc, step):
         s, nxt = step.state, step.next
         y_next = env_lib.girdle_y(nxt.obs)
         vy = (y_next - env_lib.girdle_y(s.obs)) / self.dt
         ok = nxt.info["bad_state"] == 0
-        mud = env_lib.in_mud(s.obs) & ok
-        ground = env_lib.on_ground(s.obs) & ok
         t_now = (step.t + 1).astype(jnp.float32) * self.dt
         just = jnp.isnan(acc["t_reach"]) & (y_next >= self.target)
-        return {
-            "v_ground": acc["v_ground"] + jnp.where(ground, vy, 0.0),
-            "n_ground": acc["n_ground"] + ground,
-            "v_mud": acc["v_mud"] + jnp.where(mud, vy, 0.0),
-            "n_mud": acc["n_mud"] + mud,
-            "t_reach": jnp.where(just, t_now, acc["t_reach"]),
-            "bad": acc["bad"] + (1.0 - ok),
-            "p_mud": acc["p_mud"] + jnp.where(mud[:, None], cpg.from_action(step.action), 0.0),
-            "y0": acc["y0"],
-            "y": y_next,
-        }
+        new = {"t_reach": jnp.where(just, t_now, acc["t_reach"]), "bad": acc["bad"] + (1.0 - ok)}
+        for slot, k in enumerate(self.kinds):
+            on = env_lib.on_terrain(s.obs, slot) & ok
+            new[f"v_{k}"] = acc[f"v_{k}"] + jnp.where(on, vy, 0.0)
+            new[f"n_{k}"] = acc[f"n_{k}"] + on
+            if slot:
+                new[f"p_{k}"] = acc[f"p_{k}"] + jnp.where(on[:, None], cpg.from_action(step.action), 0.0)
+        return {**new, "y0": acc["y0"], "y": y_next}
 
 
 def sweep(cfg: Config, controller, duration_s: float, *, chunk_size: int = 256, **grid):
@@ -156,9 +154,10 @@ def sweep(cfg: Config, controller, duration_s: float, *, chunk_size: int = 256, 
       chunk_size: most envs per compiled call (bounds memory); rounded up to the device count.
       **grid: terrain parameter names (fields of `TerrainConfig`) with 1-D arrays of values.
     Returns:
-      pandas DataFrame: a column per grid parameter, the `METRICS` columns and, for every CPG
-      parameter, `mud_<name>`: its mean over the steps spent in mud (physical units; nan if the
-      robot never reached the mud).
+      pandas DataFrame: a column per grid parameter, the `metrics(env.terrain_kinds)` columns
+      (`METRICS` at the default kinds) and, for every terrain kind K past ground and every CPG
+      parameter, `K_<name>` (e.g. `mud_drive`): its mean over the steps spent on that kind
+      (physical units; nan if the robot never reached it).
     Raises:
       ValueError: bad grid names or values, bad controller, bad duration (before any compile).
     """
@@ -175,7 +174,8 @@ def sweep(cfg: Config, controller, duration_s: float, *, chunk_size: int = 256, 
     n_steps = rollout.n_steps_for(env, duration_s)
     size = parallel.padded_size(min(int(chunk_size), n))
     base = terrain.TerrainParams.from_config(cfg.terrain)
-    stats = _Stats(env.dt, cfg.task.target_distance)
+    kinds = env.terrain_kinds
+    stats = _Stats(env.dt, cfg.task.target_distance, kinds)
     parts = []
     for lo in range(0, n, size):
         idx = np.minimum(np.arange(lo, lo + size), n - 1)  # pad the last chunk with its last point
@@ -187,20 +187,16 @@ def sweep(cfg: Config, controller, duration_s: float, *, chunk_size: int = 256, 
     r["progress"] = r["y"] - r["y0"]
     with np.errstate(invalid="ignore", divide="ignore"):
         cols = {k: v for k, v in pts.items()}
-        cols.update(
-            {
-                "progress": r["progress"],
-                "mean_speed_ground": np.where(r["n_ground"] > 0, r["v_ground"] / r["n_ground"], np.nan),
-                "mean_speed_mud": np.where(r["n_mud"] > 0, r["v_mud"] / r["n_mud"], np.nan),
-                "reached": ~np.isnan(r["t_reach"]),
-                "time_to_target": r["t_reach"],
-                "time_in_mud": r["n_mud"] * dt,
-                "bad_state": r["bad"].astype(np.int64),
-            }
-        )
-        pm = np.where(r["n_mud"][:, None] > 0, r["p_mud"] / r["n_mud"][:, None], np.nan)
-    for j, name in enumerate(cpg.PARAM_NAMES):
-        cols[f"mud_{name}"] = pm[:, j]
+        cols["progress"] = r["progress"]
+        for k in kinds:
+            cols[f"mean_speed_{k}"] = np.where(r[f"n_{k}"] > 0, r[f"v_{k}"] / r[f"n_{k}"], np.nan)
+        cols.update({"reached": ~np.isnan(r["t_reach"]), "time_to_target": r["t_reach"]})
+        for k in kinds[1:]:
+            cols[f"time_in_{k}"] = r[f"n_{k}"] * dt
+        cols["bad_state"] = r["bad"].astype(np.int64)
+        for k in kinds[1:]:
+            pm = np.where(r[f"n_{k}"][:, None] > 0, r[f"p_{k}"] / r[f"n_{k}"][:, None], np.nan)
+            cols.update({f"{k}_{name}": pm[:, j] for j, name in enumerate(cpg.PARAM_NAMES)})
     df = pd.DataFrame(cols)
     df.attrs.update({"controller": pol.name, "duration_s": n_steps * dt, "grid": list(pts)})
     return df

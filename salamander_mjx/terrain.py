@@ -30,7 +30,7 @@ from mujoco import mjx
 
 from salamander_mjx.config import TerrainConfig
 from salamander_mjx import constants as C
-from salamander_mjx.constants import SOLIMP_DMAX
+from salamander_mjx.constants import SOLIMP_DMAX, TERRAIN_KINDS
 
 FIELDS = tuple(TerrainConfig.__dataclass_fields__)
 BUILD_TIME_FIELDS = ("contact_stiffness", "contact_damping")
@@ -133,9 +133,24 @@ def mud_weight(tp: TerrainParams, y: jax.Array) -> jax.Array:
     return edge_ramp((y - tp.mud_start) / span + 0.5) * edge_ramp((tp.mud_end - y) / span + 0.5)
 
 
-def terrain_kind(tp: TerrainParams, y: jax.Array) -> jax.Array:
-    """Terrain class under position y: 0 ground, 1 mud (int32)."""
-    return (mud_weight(tp, y) > 0.5).astype(jnp.int32)
+KIND_REGIONS = {
+    "mud": lambda s: s > 0.5,
+    "edge": lambda s: (s > 0.0) & (s < 1.0),
+}
+"""Where each terrain kind past firm ground holds, from the mud's blend weight s(y) (`mud_weight`);
+ground holds everywhere (`constants.TERRAIN_KINDS` documents each)."""
+assert set(KIND_REGIONS) == set(TERRAIN_KINDS[1:]), "constants.TERRAIN_KINDS and KIND_REGIONS disagree"
+
+
+def terrain_kind(tp: TerrainParams, y: jax.Array, kinds=("ground", "mud")) -> jax.Array:
+    """Terrain kind under position y [m] (int32): the index in `kinds` of the last kind whose region
+    holds there (`KIND_REGIONS`; kinds[0] is ground, which holds everywhere). With the default
+    (ground, mud): 0 ground, 1 mud."""
+    s = mud_weight(tp, y)
+    kind = jnp.zeros(jnp.shape(s), jnp.int32)
+    for i, name in enumerate(kinds[1:], 1):
+        kind = jnp.where(KIND_REGIONS[name](s), jnp.int32(i), kind)
+    return kind
 
 
 def contact_properties(tp: TerrainParams, y: jax.Array, depth: jax.Array | None = None):

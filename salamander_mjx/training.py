@@ -145,8 +145,7 @@ def _eval_entry(ev: dict, name: str) -> dict:
         "flipped_rate": ev["flipped_rate"],
         "mean_progress_m": float(np.mean(ev["progress"])),
         "mean_time_to_target_s": float(np.nanmean(ev["time_to_target"])) if ev["reached"].any() else None,
-        "mean_params_ground": _listify(ev["mean_params_ground"]),
-        "mean_params_mud": _listify(ev["mean_params_mud"]),
+        **{k: _listify(v) for k, v in ev.items() if k.startswith("mean_params_")},  # one per terrain kind
     }
 
 
@@ -188,8 +187,7 @@ def eval_report(
         "flipped_rate": p["flipped_rate"],
         "baseline_flipped_rate": b["flipped_rate"],
         "param_names": list(cpg.PARAM_NAMES),
-        "mean_params_ground": p["mean_params_ground"],
-        "mean_params_mud": p["mean_params_mud"],
+        **{k: v for k, v in p.items() if k.startswith("mean_params_")},
         "paper_ground": _listify(cpg.PAPER_GROUND),
         "paper_mud": _listify(cpg.PAPER_MUD),
     }

@@ -30,7 +30,7 @@ def _eval(actor, key):
 def test_ddpg_point_mass_reaches_goal():
     key = jax.random.PRNGKey(0)
     st = learner.init(key, 2, 1, hidden=(64, 64))
-    hp = learner.Hyperparams(actor_lr=1e-3, critic_lr=1e-3, gamma=0.95, tau=0.01)
+    hp = learner.Hyperparams(actor_lr=1e-3, critic_lr=1e-3, gamma=0.95, tau=0.01, anchor_weight=0.0)
     buf = replay.replay_init(20000, 2, 1)
     before = _eval(st.actor, jax.random.PRNGKey(1))
 

@@ -12,6 +12,8 @@ from salamander_mjx.ddpg import learner, losses, networks, noise, optim, replay
 from salamander_mjx.env import ACTION_SPEC
 
 H = ACTION_SPEC.tanh_heads  # the actor's output heads (static)
+PAPER_HP = learner.Hyperparams(actor_lr=1e-4, critic_lr=1e-3, gamma=0.99, tau=1e-3, anchor_weight=0.0)
+"""The paper's learning rates, discount and target rate, no anchor (Hyperparams has no defaults)."""
 
 
 def _update(st, b, hp, train_actor=True):
@@ -168,16 +170,16 @@ def test_critic_warmup_freezes_the_actor_side(train_actor, traced):
     st = learner.init(key, 7, 26, hidden=(16,))
     b = _random_batch(key)
     if traced:
-        new, m = jax.jit(_update)(st, b, learner.Hyperparams(), jnp.asarray(train_actor))
+        new, m = jax.jit(_update)(st, b, PAPER_HP, jnp.asarray(train_actor))
     else:
-        new, m = jax.jit(_update, static_argnums=3)(st, b, learner.Hyperparams(), train_actor)
+        new, m = jax.jit(_update, static_argnums=3)(st, b, PAPER_HP, train_actor)
     same = lambda x, y: all(np.array_equal(a, c) for a, c in zip(jax.tree.leaves(x), jax.tree.leaves(y)))  # noqa: E731
     assert not same(new.critic, st.critic) and not same(new.target_critic, st.target_critic)
     for name in ("actor", "actor_opt", "target_actor"):
         assert same(getattr(new, name), getattr(st, name)) == (not train_actor), name
     assert float(m["actor_trained"]) == float(train_actor)
     assert (float(m["actor_loss"]) == 0.0) == (not train_actor)
-    ref, _ = jax.jit(_update)(st, b, learner.Hyperparams(), jnp.asarray(not train_actor))
+    ref, _ = jax.jit(_update)(st, b, PAPER_HP, jnp.asarray(not train_actor))
     np.testing.assert_allclose(
         np.asarray(new.critic[0]["w"]), np.asarray(ref.critic[0]["w"]), rtol=1e-6, atol=1e-7
     )
@@ -188,7 +190,7 @@ def test_update_metrics_are_the_critic_on_the_batch_before_the_update():
     key = jax.random.PRNGKey(12)
     st = learner.init(key, 7, 26, hidden=(16,), n_critics=2)
     b = _random_batch(jax.random.PRNGKey(13), 64)
-    _, m = _update(st, b, learner.Hyperparams(), True)
+    _, m = _update(st, b, PAPER_HP, True)
     q = np.asarray(networks.critic_apply(st.critic, b.obs, b.action))
     np.testing.assert_allclose(float(m["q_mean"]), q.mean(), rtol=1e-5)
     np.testing.assert_allclose(float(m["q_max"]), q.max(), rtol=1e-5)
@@ -349,7 +351,7 @@ def test_update_with_a_critic_pair_trains_both():
         jax.random.normal(k[0], (32, 7)),
         jnp.zeros(32),
     )
-    new, m = jax.jit(_update)(st, b, learner.Hyperparams())
+    new, m = jax.jit(_update)(st, b, PAPER_HP)
     for i in (0, 1):
         assert not np.array_equal(np.asarray(new.critic[0]["w"][i]), np.asarray(st.critic[0]["w"][i]))
     assert jax.tree.map(jnp.shape, new) == jax.tree.map(jnp.shape, st) and np.isfinite(

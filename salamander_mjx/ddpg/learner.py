@@ -22,13 +22,14 @@ class DDPGState(NamedTuple):
 
 
 class Hyperparams(NamedTuple):
-    """Dynamic (traced) hyper-parameters: can be vmapped over for sweeps."""
+    """Dynamic (traced) hyper-parameters: can be vmapped over for sweeps. No defaults: the values
+    come from `DDPGConfig` (`ddpg.train.hyperparams`), the one place they are set."""
 
-    actor_lr: float = 1e-4
-    critic_lr: float = 1e-3
-    gamma: float = 0.99
-    tau: float = 1e-3
-    anchor_weight: float = 0.0  # scalar or [act] (one weight per action dimension)
+    actor_lr: float
+    critic_lr: float
+    gamma: float
+    tau: float
+    anchor_weight: float  # scalar or [act] (one weight per action dimension); 0: plain DDPG
     anchor_weight_untaught: object = None  # None (= anchor_weight) or scalar / [act] at states the
     # pre-training set does not cover (`update`'s `taught`)
 

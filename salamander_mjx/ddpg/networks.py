@@ -47,9 +47,12 @@ def actor_init(key: jax.Array, obs_size: int, action_size: int, hidden=HIDDEN) -
 
 def actor_apply(params: list, obs: jax.Array, tanh_heads) -> jax.Array:
     """Deterministic policy mu(s): [.., obs] -> [.., act] in (-1, 1); tanh_heads [act] bool
-    (static) selects tanh output heads, the others are sigmoid heads mapped by 2 s - 1. The
-    actor reads the first `in` features of obs, `in` its input size."""
-    z = mlp_apply(params, obs[..., : params[0]["w"].shape[-2]])
+    (static) selects tanh output heads, the others are sigmoid heads mapped by 2 s - 1. obs must
+    have the actor's input size (ValueError otherwise: no silent prefix)."""
+    n_in = params[0]["w"].shape[-2]
+    if obs.shape[-1] != n_in:
+        raise ValueError(f"actor_apply: observation of size {obs.shape[-1]}; the actor takes {n_in}")
+    z = mlp_apply(params, obs)
     heads = jnp.asarray(np.asarray(tanh_heads, bool))
     return jnp.where(heads, jnp.tanh(z), 2.0 * jax.nn.sigmoid(z) - 1.0)
 
