@@ -4,10 +4,11 @@
                                   [--episodes N] [--grad-iterations N] [--grad-horizon S]
                                   [--grad-starts K] [--config NAME] [key=value ...]
 
-Rows: DDPG (ours: `training.train_seeds`, the runs of `python -m experiments.train`), SAC and PPO
-(Brax's own trainers on `sm.make_env`, `salamander_mjx.brax_agents`), gradient-based adaptation
-of the mud gait through MJX (`salamander_mjx.adaptation`), and the fixed gaits: the best fixed
-switch, PAPER_GROUND and the Table 1 switch. Every learner runs the seeds (>= 3) on the config's
+Rows: every registered learner (`salamander_mjx.learners`, in registry order: DDPG, ours, the
+runs of `python -m experiments.train`; SAC and PPO, Brax's own trainers on `sm.make_env`;
+gradient-based adaptation of the mud gait through MJX; the random drive search baseline), then
+the fixed gaits: the best fixed switch, PAPER_GROUND and the Table 1 switch. A learner added to
+the registry gets its row with no edit here. Every learner runs the seeds (>= 3) on the config's
 budget: `train.num_envs` parallel envs for `train.total_env_steps` env steps (the gradient method
 spends what its iterations x starts x horizon cost, counted in the same env steps).
 
@@ -37,13 +38,6 @@ import numpy as np
 
 from experiments._setup import cli_config, set_cpu_devices, setup_jax
 
-LEARNERS = ("ddpg", "sac", "ppo", "gradient")
-LABELS = {
-    "ddpg": "DDPG (ours)",
-    "sac": "SAC (Brax)",
-    "ppo": "PPO (Brax)",
-    "gradient": "gradient adaptation (MJX)",
-}
 FIXED = ("best_switch", "paper_ground", "paper_switch")
 TARGET = 0.8
 HALF = 0.5  # the verdict's fallback threshold when no learner reaches TARGET
@@ -78,16 +72,18 @@ def main(argv=None) -> int:
     if not seeds or len(set(seeds)) != len(seeds):
         ap.error(f"--seeds is {args.seeds!r}; expected distinct seeds")
     only = [x.strip() for x in (args.train_only or "").split(",") if x.strip()]
-    bad = [x for x in only if x not in LEARNERS]
-    if bad:
-        ap.error(f"--train-only: {bad[0]!r} is not a learner; allowed {', '.join(LEARNERS)}")
-    args.train_only = only
     episodes = args.episodes if args.episodes is not None else (4 if args.quick else 128)
     if episodes < 1:
         ap.error(f"--episodes is {episodes}; expected a positive count")
     set_cpu_devices()
     setup_jax()
+    from salamander_mjx import learners
     from salamander_mjx.config import DIFFERENTIABLE  # the differentiable mode's overrides
+
+    bad = [x for x in only if x not in learners.names()]
+    if bad:
+        ap.error(f"--train-only: {bad[0]!r} is not a learner; allowed {', '.join(learners.names())}")
+    args.train_only = only
     name = args.config or ("smoke" if args.quick else "default")
     overrides = args.overrides
     cfg = cli_config(name, overrides)
@@ -120,35 +116,10 @@ def _first_at(points: list[dict], key: str, target: float = TARGET) -> float | N
     return None
 
 
-def ddpg_curve(run_dir) -> list[dict]:
-    """DDPG's own learning curve from its metrics.jsonl: env steps, wall-clock [s] since the launch
-    minus the earlier curve evaluations, success on train.curve_episodes starts."""
-    from salamander_mjx import rundir
-
-    out, spent = [], 0.0
-    for m in rundir.RunDir(run_dir).metrics():
-        if np.isfinite(m.get("curve_success_rate", np.nan)):
-            out.append(
-                {
-                    "env_steps": int(m["env_steps"]),
-                    "wall_s": float(m["elapsed_s"]) - spent,
-                    "success": float(m["curve_success_rate"]),
-                }
-            )
-            spent += float(m["curve_s"])
-    return out
-
-
 def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
-    from salamander_mjx import (
-        adaptation,
-        brax_agents,
-        plots,
-        report,
-        rundir,
-        training,
-    )
     from salamander_mjx import config as C
+    from salamander_mjx import learners as L
+    from salamander_mjx import plots, report, rundir
 
     t0 = time.perf_counter()
     out = pathlib.Path(args.out)
@@ -156,34 +127,36 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
     res_dir.mkdir(parents=True, exist_ok=True)
     runs = pathlib.Path(args.runs or ("runs/compare-quick" if args.quick else "runs/compare"))
     ddpg_dir = pathlib.Path(args.ddpg_runs) if args.ddpg_runs else runs / "ddpg"
-    from experiments.reproduce import check_runs
+    names = L.names()
+    made = {n: L.make(n, cfg, **_learner_settings(n, acfg, grad_cfg)) for n in names}
+    dirs = {n: [(ddpg_dir if n == "ddpg" else runs / n) / f"seed-{s}" for s in seeds] for n in names}
+    paired = [n for n in names if made[n].paired]
+    if paired != ["ddpg"]:
+        raise SystemExit(
+            f"error: compare evaluates one paired learner, ddpg, beside the fixed gaits; got {paired}"
+        )
+    try:  # refuse a saved run of other settings before anything trains
+        for n in names:
+            for s, d in zip(seeds, dirs[n]):
+                made[n].check(s, d)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
 
-    check_runs(cfg, ddpg_dir, seeds)
-    for agent in ("sac", "ppo"):
-        for s in seeds:
-            _check_brax_run(agent, cfg, s, runs / agent / f"seed-{s}")
-
-    # Training: DDPG (resumes), Brax (a finished run is reused), gradient (a stage per seed).
-    todo = args.train_only or LEARNERS
-    if "ddpg" in todo and training.train_seeds(cfg, ddpg_dir, seeds, progress=not args.quick) is None:
-        print("stopped: the training checkpoint is saved; re-run the same command to resume", file=sys.stderr)
-        return 1
-    ddpg_runs = [ddpg_dir / f"seed-{s}" for s in seeds]
-    brax = {a: [runs / a / f"seed-{s}" for s in seeds] for a in ("sac", "ppo")}
-    for agent, dirs in brax.items():
-        for s, d in zip(seeds, dirs):
-            if agent in todo:
-                brax_agents.train(agent, cfg, s, d)
-    grad_stages = rundir.Stages(runs / "gradient", {"config": C.to_dict(grad_cfg), "adapt": vars(acfg)})
-    grads = {}
-    for s in seeds:
-        if "gradient" in todo:
-            grads[s] = grad_stages.get(f"seed-{s}", lambda s=s: adaptation.adapt(grad_cfg, acfg, seed=s))
+    # Training, learner by learner in registry order (a finished run is reused; DDPG resumes).
+    for n in args.train_only or names:
+        for s, d in zip(seeds, dirs[n]):
+            if not made[n].train(s, d, progress=not args.quick):
+                print(
+                    "stopped: the training checkpoint is saved; re-run the same command to resume",
+                    file=sys.stderr,
+                )
+                return 1
     if args.train_only:
         print(f"trained {', '.join(args.train_only)} (--train-only): run without it for the comparison")
         return 0
 
     cfg_eval = C.from_dict({**C.to_dict(cfg), "seed": 0})  # the eval starts: key i of PRNGKey(0)
+    ddpg_runs = dirs["ddpg"]
     inputs = {
         "config": C.to_dict(cfg_eval),
         "episodes": episodes,
@@ -193,59 +166,55 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
     stages = rundir.Stages(res_dir, inputs)  # the same inputs as experiments.reproduce's "course"
     course = stages.get("course", lambda: report.outcomes(cfg_eval, ddpg_runs, episodes))
     rows = {r["name"]: r for r in course}
+    rows["ddpg"] = rows.pop("policy")
+    rows["ddpg"]["name"] = "ddpg"
+    if rows["ddpg"]["per_seed_success"] is None:  # report.row leaves it out for a single seed
+        rows["ddpg"]["per_seed_success"] = [rows["ddpg"]["success"]]
 
+    # Every other learner's points, learner by learner (a new learner leaves the others' batches
+    # and bits alone): the finals in one batched evaluation on `per_seed` starts, the earlier curve
+    # points in another on the first `n_curve` of those starts (a final's curve point is its first
+    # n_curve episodes: the same starts).
     n_curve = cfg.train.curve_episodes
+    per_seed = max(n_curve, math.ceil(episodes / len(seeds)))  # a learner's row pools >= episodes
+    points = {n: [made[n].points(d) for d in dirs[n]] for n in names}
     stages_b = rundir.Stages(
         res_dir,
         {
             "config": C.to_dict(cfg_eval),
             "episodes": episodes,
             "curve_episodes": n_curve,
-            "brax": {
-                a: [[str(p) for _, p in brax_agents.checkpoints(d)] for d in ds] for a, ds in brax.items()
+            "points": {
+                n: [[_point_key(p) for p in pts] for pts in points[n]] for n in names if n not in paired
             },
-            "gradient": {str(s): g["mud_params"] for s, g in grads.items()},
         },
     )
-    # Every learner's points (Brax checkpoints, gradient iterates): the finals in one batched
-    # evaluation on `episodes` starts, the earlier curve points in another on the first `n_curve`
-    # of those starts (a final's curve point is its first n_curve episodes: the same starts).
-    points = _points(cfg, acfg, brax, grads)
-    per_seed = max(n_curve, math.ceil(episodes / len(seeds)))  # a learner's row pools >= episodes
-    finals = stages_b.get(
-        "learners_final",
-        lambda: _evaluate([p for p in points if p["final"]], cfg_eval, per_seed, min(n_curve, per_seed)),
-    )
-    earlier = [p for p in points if not p["final"]]
-    mids = (
-        stages_b.get("learners_curve", lambda: _evaluate(earlier, cfg_eval, n_curve, n_curve))
-        if earlier
-        else {}
-    )
-    curves = {"ddpg": [ddpg_curve(r) for r in ddpg_runs]}
-    for key in ("sac", "ppo", "gradient"):
-        rows[key] = finals["rows"][key] | {"name": key}
-        pts = [p for p in finals["points"] + mids.get("points", []) if p["learner"] == key]
-        curves[key] = [
-            sorted((p for p in pts if p["seed"] == i), key=lambda p: p["env_steps"])
-            for i in range(len(seeds))
-        ]
-    rows["ddpg"] = rows.pop("policy")
-    rows["ddpg"]["name"] = "ddpg"
-    if rows["ddpg"]["per_seed_success"] is None:  # report.row leaves it out for a single seed
-        rows["ddpg"]["per_seed_success"] = [rows["ddpg"]["success"]]
+    curves = {n: [[_curve_dict(p) for p in pts] for pts in points[n]] for n in paired}
+    for n in names:
+        if n in paired:
+            continue
+        flat = [_point(n, i, p) for i, pts in enumerate(points[n]) for p in pts]
+        finals = [p for p in flat if p["final"]]
+        earlier = [p for p in flat if not p["final"]]
+        fin = stages_b.get(
+            f"{n}_final", lambda: _evaluate(finals, cfg_eval, per_seed, min(n_curve, per_seed))
+        )
+        mids = {}
+        if earlier:
+            mids = stages_b.get(f"{n}_curve", lambda: _evaluate(earlier, cfg_eval, n_curve, n_curve))
+        rows[n] = fin["rows"][n] | {"name": n}
+        pts = fin["points"] + mids.get("points", [])
+        by_steps = lambda p: p["env_steps"]  # noqa: E731
+        curves[n] = [sorted((p for p in pts if p["seed"] == i), key=by_steps) for i in range(len(seeds))]
 
-    budget = {
-        "ddpg": [_ddpg_budget(r) for r in ddpg_runs],
-        **{a: [_brax_budget(d) for d in ds] for a, ds in brax.items()},
-        "gradient": [_grad_budget(cfg, acfg, g) for g in grads.values()],
-    }
-    table = [_learner_row(k, rows[k], curves[k], budget[k]) for k in LEARNERS]
+    budget = {n: [made[n].budget(d) for d in dirs[n]] for n in names}
+    labels = {n: made[n].label for n in names}
+    table = [_learner_row(n, labels[n], rows[n], curves[n], budget[n]) for n in names]
     table += [_fixed_row(rows[f]) for f in FIXED]
     figs = {
-        "curves.png": plots.compare_curves(curves, LABELS, [rows[f] for f in FIXED], TARGET),
+        "curves.png": plots.compare_curves(curves, labels, [rows[f] for f in FIXED], TARGET),
         "success.png": plots.outcome_success(
-            [rows[k] | {"label": LABELS[k]} for k in LEARNERS] + [rows[f] for f in FIXED],
+            [rows[k] | {"label": labels[k]} for k in names] + [rows[f] for f in FIXED],
             "every learner, same course",
         ),
     }
@@ -264,18 +233,15 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
         "curve_episodes": n_curve,
         "budget_env_steps": cfg.train.total_env_steps,
         "num_envs": cfg.train.num_envs,
-        "settings": {
-            "ddpg": C.to_dict(cfg)["ddpg"],
-            "sac": brax_agents.settings("sac", cfg),
-            "ppo": brax_agents.settings("ppo", cfg),
-            "gradient": vars(acfg) | {"physics": list(C.DIFFERENTIABLE)},
-        },
+        "settings": {n: made[n].settings() for n in names},
+        "descriptions": {n: made[n].describe() for n in names},
+        "learners": list(names),
         "table": table,
         "curves": curves,
         "stage_wall_s": {
             **stages.timings,
             **stages_b.timings,
-            **{f"gradient_{k}": v for k, v in grad_stages.timings.items()},
+            **{f"{n}_{k}": v for n in names for k, v in made[n].stage_timings.items()},
         },
         "wall_s": time.perf_counter() - t0,
     }
@@ -291,59 +257,39 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
     return 0
 
 
-def _check_brax_run(agent: str, cfg, seed: int, d: pathlib.Path) -> None:
-    """Refuse a saved Brax run of other settings (it would be reused as if it were this config's)."""
-    from salamander_mjx import brax_agents, rundir
-
-    f = d / "settings.json"
-    if not f.is_file():
-        return
-    saved = rundir.load_json(f)["brax"]
-    want = brax_agents.settings(agent, cfg, seed)
-    # a recorded value that differs first, then a setting the saved run does not record
-    diff = [k for k in sorted(saved) if saved[k] != want.get(k)] + [k for k in sorted(want) if k not in saved]
-    if diff:
-        k = diff[0]
-        raise SystemExit(
-            f"error: {d} was trained with {k}={saved.get(k)!r}, this config gives {want.get(k)!r}; "
-            "use another --runs or move that run away"
-        )
+def _learner_settings(name: str, acfg, grad_cfg) -> dict:
+    """The command line's settings of a learner (the gradient method's flags); the others take none."""
+    return {"acfg": acfg, "grad_cfg": grad_cfg} if name == "gradient" else {}
 
 
-def _points(cfg, acfg, brax: dict, grads: dict) -> list[dict]:
-    """The learning-curve points of SAC, PPO (each checkpoint) and the gradient method (evenly
-    spaced iterates): learner, seed index, env steps, wall-clock [s], policy, final (the last)."""
-    from salamander_mjx import brax_agents, cpg, policy, rundir
+def _point_key(p) -> str:
+    """What identifies a learning-curve point in the stage keys: its env steps and its policy's
+    parameters (a hash), so a re-trained run is evaluated again."""
+    import hashlib
 
-    out = []
-    for agent, dirs in brax.items():
-        for i, d in enumerate(dirs):
-            prog = {p["env_steps"]: p for p in rundir.load_json(pathlib.Path(d) / "progress.json")}
-            found = brax_agents.checkpoints(d)
-            for j, (steps, path) in enumerate(found):
-                pol = brax_agents.policy(path, agent.upper())
-                final = j == len(found) - 1
-                out.append(_point(agent, i, steps, prog[steps]["elapsed_s"], pol, final))
-    k = max(1, min(4, acfg.iterations))
-    its = sorted({int(round(x)) for x in np.linspace(acfg.iterations / k, acfg.iterations, k)})
-    for i, g in enumerate(grads.values()):
-        for it in its:
-            h = g["history"][it - 1]
-            pol = policy.by_terrain(cpg.PAPER_GROUND, h["params_after"], "gradient")
-            out.append(
-                _point("gradient", i, _grad_steps(cfg, acfg, it), h["wall_s"], pol, it == acfg.iterations)
-            )
-    return out
+    import jax
+
+    h = hashlib.sha256(f"{p.env_steps}:{p.final}:{p.success}".encode())
+    if p.policy is not None:
+        h.update(f"{p.policy.kind}:{p.policy.name}".encode())
+        for leaf in jax.tree.leaves(p.policy.params):
+            h.update(np.ascontiguousarray(np.asarray(leaf)).tobytes())
+    return h.hexdigest()[:16]
 
 
-def _point(learner, seed, steps, wall, pol, final) -> dict:
+def _curve_dict(p) -> dict:
+    """A curve point the learner measured itself (DDPG's in-run curve)."""
+    return {"env_steps": int(p.env_steps), "wall_s": float(p.wall_s), "success": float(p.success)}
+
+
+def _point(learner, seed, p) -> dict:
     return {
         "learner": learner,
         "seed": seed,
-        "env_steps": int(steps),
-        "wall_s": float(wall),
-        "policy": pol,
-        "final": final,
+        "env_steps": int(p.env_steps),
+        "wall_s": float(p.wall_s),
+        "policy": p.policy,
+        "final": p.final,
     }
 
 
@@ -366,31 +312,7 @@ def _evaluate(points: list[dict], cfg, episodes: int, n_curve: int) -> dict:
     return {"points": out, "rows": rows}
 
 
-def _grad_steps(cfg, acfg, iterations: int) -> int:
-    """Env steps (of the course's control step) that `iterations` gradient iterations simulate."""
-    return int(round(iterations * acfg.starts * acfg.horizon_s / cfg.sim.ctrl_dt))
-
-
-def _ddpg_budget(run_dir) -> dict:
-    from salamander_mjx import rundir
-
-    m = rundir.RunDir(run_dir).metrics()
-    curve = sum(float(x["curve_s"]) for x in m if np.isfinite(x.get("curve_s", np.nan)))
-    return {"env_steps": int(m[-1]["env_steps"]), "wall_s": float(m[-1]["elapsed_s"]) - curve}
-
-
-def _brax_budget(d) -> dict:
-    from salamander_mjx import rundir
-
-    p = rundir.load_json(pathlib.Path(d) / "progress.json")[-1]
-    return {"env_steps": int(p["env_steps"]), "wall_s": float(p["elapsed_s"])}
-
-
-def _grad_budget(cfg, acfg, g: dict) -> dict:
-    return {"env_steps": _grad_steps(cfg, acfg, acfg.iterations), "wall_s": float(g["wall_s"])}
-
-
-def _learner_row(key: str, row: dict, curves: list, budget: list) -> dict:
+def _learner_row(key: str, label: str, row: dict, curves: list, budget: list) -> dict:
     steps = [_first_at(c, "env_steps") for c in curves]
     walls = [_first_at(c, "wall_s") for c in curves]
     reached = [s for s in steps if s is not None]
@@ -404,7 +326,7 @@ def _learner_row(key: str, row: dict, curves: list, budget: list) -> dict:
         words = "not reached"
     return {
         "key": key,
-        "label": LABELS[key],
+        "label": label,
         "success": row["success"],
         "success_se": row["success_se"],
         "episodes": row["episodes"],
@@ -444,7 +366,7 @@ def _fixed_row(row: dict) -> dict:
 
 
 def markdown(res: dict, fig_dir) -> str:
-    s, m = res["settings"], res["machine"]
+    m = res["machine"]
     lines = [
         "# Every learner side by side",
         "",
@@ -488,19 +410,7 @@ def markdown(res: dict, fig_dir) -> str:
         "",
         "## Settings",
         "",
-        "- DDPG (ours): the config's `ddpg` section, pre-trained on PAPER_GROUND "
-        "(`python -m experiments.train`): "
-        f"batch {s['ddpg']['batch_size']}, updates per batched env step {s['ddpg']['updates_per_step']}, "
-        f"gamma {s['ddpg']['gamma']}, tau {s['ddpg']['tau']}, critics {s['ddpg']['critics']}.",
-        f"- SAC (Brax `sac.train`, its own 256-256 networks, from scratch): {_kw(s['sac'])}.",
-        f"- PPO (Brax `ppo.train`, its own networks, from scratch): {_kw(s['ppo'])}.",
-        f"- Gradient adaptation (`adaptation.adapt`): Adam on z (mud gait = tanh z, from PAPER_GROUND), "
-        f"{s['gradient']['iterations']} iterations of {s['gradient']['starts']} fresh starts x "
-        f"{s['gradient']['horizon_s']:g} s, mud {s['gradient']['mud_start']:g} m ahead, in the "
-        "differentiable "
-        f"physics ({', '.join(s['gradient']['physics'])}); evaluated as a terrain switch (PAPER_GROUND on "
-        "ground) in the course's own physics. Its env steps are the simulated seconds of its rollouts in "
-        "control steps of the course (each also costs a backward pass).",
+        *(f"- {d}" for d in res["descriptions"].values()),
         "",
     ]
     return "\n".join(lines)
@@ -508,8 +418,8 @@ def markdown(res: dict, fig_dir) -> str:
 
 def verdict(table: list[dict]) -> list[str]:
     """Which learner wins on env steps and on wall-clock, in words, from the table."""
-    learners = [r for r in table if r["key"] in LEARNERS]
-    fixed = [r for r in table if r["key"] not in LEARNERS]
+    learners = [r for r in table if r["key"] not in FIXED]
+    fixed = [r for r in table if r["key"] in FIXED]
     best_fixed = max(fixed, key=lambda r: r["success"])
 
     def first(level: str, key: str):
@@ -548,10 +458,6 @@ def verdict(table: list[dict]) -> list[str]:
         f"{best_fixed['success_se']:.2f}."
     )
     return out
-
-
-def _kw(d: dict) -> str:
-    return ", ".join(f"{k} {v}" for k, v in d.items() if k not in ("seed", "num_eval_envs"))
 
 
 if __name__ == "__main__":

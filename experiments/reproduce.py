@@ -66,21 +66,10 @@ def parse_heldout(spec: str) -> list[tuple[str, float]]:
 
 def check_runs(cfg, runs_dir: pathlib.Path, seeds) -> None:
     """Refuse a finished run whose config differs from `cfg` (other than its seed)."""
-    from salamander_mjx import config as C
-    from salamander_mjx import rundir, training
+    from salamander_mjx import training
 
-    want = C.to_dict(cfg)
     for s in seeds:
-        run = rundir.RunDir(runs_dir / f"seed-{s}")
-        if run.is_run():  # fields added since the run was made take their defaults, as on resume
-            have = {**C.to_dict(C.from_dict(run.config())), "seed": want["seed"]}
-            d = training.config_diff(have, want)
-            if d:
-                d = d.replace("in the checkpoint", "in the run").replace("in config.yaml", "asked for")
-                raise ValueError(
-                    f"{run.path}: its config differs from the one asked for ({d}); "
-                    "pass another --runs or the same overrides"
-                )
+        training.check_run(cfg, runs_dir / f"seed-{s}")
 
 
 def _trace_json(tr: dict) -> dict:

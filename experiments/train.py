@@ -2,6 +2,7 @@
 
     python -m experiments.train [--config NAME] [--out DIR] [--resume DIR] [--no-progress] [key=value ...]
     python -m experiments.train --seeds 0,1,2 [--config NAME] [--out DIR] [key=value ...]
+    python -m experiments.train --learner NAME [--config NAME] [--out DIR] [key=value ...]
 
 Writes a run directory (salamander_mjx/rundir.py): config.yaml, metrics.jsonl, episodes.json,
 TensorBoard events (tb/), checkpoints/, plots/*.png and eval.json. SIGTERM or Ctrl-C saves a
@@ -10,6 +11,10 @@ identical to an uninterrupted run). The loop itself is `salamander_mjx.training.
 --seeds trains one run per seed into <out>/seed-<s>/ and writes <out>/summary.json (mean, spread
 and each seed's eval) and summary.png; re-running the same command reuses finished seeds and
 resumes a stopped one (`salamander_mjx.training.train_seeds`).
+--learner trains another registered learner (`salamander_mjx.learners`: sac, ppo, gradient,
+drive_search) on the same config and budget, and evaluates it as DDPG's runs are: eval.json (its
+final policy beside PAPER_GROUND and the best fixed switch on the same starts, its learning curve)
+and plots/learning_curve.png (`learners.train_and_evaluate`).
 """
 
 from __future__ import annotations
@@ -27,6 +32,12 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", default=None, help="continue the run in this directory")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--seeds", default=None, help="comma-separated seeds: one run each, and a summary")
+    ap.add_argument(
+        "--learner",
+        default="ddpg",
+        help="which learner (salamander_mjx.learners: ddpg, sac, ppo, gradient, drive_search, ...); "
+        "another than ddpg trains one seed (the config's) into --out and evaluates it as DDPG's runs are",
+    )
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. ddpg.tau=0.005 ddpg.actor_lr=1e-4")
     args = ap.parse_args(argv)
     from experiments._setup import set_cpu_devices, setup_jax
@@ -36,7 +47,19 @@ def main(argv=None) -> int:
     import salamander_mjx as sm
 
     try:
-        if args.seeds is not None:
+        if args.learner != "ddpg":
+            from salamander_mjx import learners
+
+            learners.learner_class(args.learner)  # refuses an unknown name, listing the registered ones
+            if args.seeds is not None or args.resume:
+                raise sm.ConfigError(
+                    f"--learner {args.learner}: one seed per command (the config's seed), no --resume"
+                )
+            cfg = sm.load_config(args.config, args.overrides)
+            stem = pathlib.Path(args.config).stem
+            out = args.out or f"runs/{args.learner}-{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+            result = learners.train_and_evaluate(args.learner, cfg, out, progress=not args.no_progress)
+        elif args.seeds is not None:
             if args.resume:
                 raise sm.ConfigError("--seeds: not with --resume (re-run the --seeds command to resume)")
             try:

@@ -204,13 +204,22 @@ class Stages:
         self.key = hashlib.sha256(json.dumps(inputs, sort_keys=True, default=str).encode()).hexdigest()[:16]
         self.timings: dict[str, float] = {}
 
-    def get(self, name: str, fn):
+    def saved(self, name: str):
+        """The saved value of stage `name` for these inputs (JSON form), or None (a stage's value is
+        never None: `get` would compute it again)."""
         path = self.root / f"{name}.json"
         if path.is_file():
             saved = load_json(path)
             if saved.get("key") == self.key:
                 self.timings[name] = saved["wall_s"]
                 return saved["value"]
+        return None
+
+    def get(self, name: str, fn):
+        value = self.saved(name)
+        if value is not None:
+            return value
+        path = self.root / f"{name}.json"
         t = time.perf_counter()
         value = fn()
         wall = time.perf_counter() - t

@@ -420,7 +420,8 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: _StopFlag,
 
 
 def final_evaluation(cfg: C.Config, actor_weights, env=None, pretrained=None):
-    """The run's evaluation: the deterministic actor, the fixed PAPER_GROUND gait and the best
+    """The run's evaluation: the deterministic actor (its weights, or any `policy.Policy`: another
+    learner's final policy), the fixed PAPER_GROUND gait and the best
     fixed switch in one batched rollout on the same `train.eval_episodes` starts (drawn from
     `cfg.seed`), and, given its weights, the `pretrained` actor on the same starts in a rollout of
     its own (so the first three figures do not depend on whether it is evaluated: XLA's CPU kernels
@@ -429,9 +430,10 @@ def final_evaluation(cfg: C.Config, actor_weights, env=None, pretrained=None):
     figures."""
     from salamander_mjx import evaluation, policy
 
+    pol = actor_weights if isinstance(actor_weights, policy.Policy) else policy.actor(actor_weights)
     ev, base, oracle = evaluation.evaluate(
         cfg,
-        [policy.actor(actor_weights), policy.load("paper_ground"), policy.load("best_switch")],
+        [pol, policy.load("paper_ground"), policy.load("best_switch")],
         cfg.train.eval_episodes,
         env=env,
     )
@@ -591,6 +593,37 @@ def seeds_summary(evals: dict) -> dict:
     }
 
 
+def check_run(cfg: C.Config, path) -> None:
+    """Refuse (ValueError) a run in `path` whose config differs from `cfg` other than its seed
+    (nothing there: fine). Fields added since the run was made take their defaults, as on resume."""
+    run = RunDir(path)
+    if not run.is_run():
+        return
+    want = C.to_dict(cfg)
+    have = {**C.to_dict(C.from_dict(run.config())), "seed": want["seed"]}
+    d = config_diff(have, want)
+    if d:
+        d = d.replace("in the checkpoint", "in the run").replace("in config.yaml", "asked for")
+        raise ValueError(
+            f"{run.path}: its config differs from the one asked for ({d}); "
+            "pass another --runs or the same overrides"
+        )
+
+
+def train_seed(cfg: C.Config, path, progress: bool = True, log=print) -> dict | None:
+    """Train `cfg` (its seed) into run directory `path`: a finished run (eval.json) is reused, a
+    stopped one resumed from its checkpoint. Returns its eval.json, or None when a SIGTERM / Ctrl-C
+    stopped it (its checkpoint saved)."""
+    path = pathlib.Path(path)
+    run = RunDir(path)
+    if run.eval() is not None:
+        log(f"seed {cfg.seed}: finished run in {path}, reused")
+        return run.eval()
+    resume = run.latest_checkpoint() is not None
+    log(f"seed {cfg.seed}: {'resuming' if resume else 'training'} {path}")
+    return train(None if resume else cfg, path, resume=resume, progress=progress, log=log)
+
+
 def train_seeds(cfg: C.Config, out_dir, seeds, progress: bool = True, log=print) -> dict | None:
     """Train `cfg` once per seed into `out_dir/seed-<s>/` (one after the other, in this process)
     and write `out_dir/summary.json` (`seeds_summary`) and `out_dir/summary.png`.
@@ -607,15 +640,7 @@ def train_seeds(cfg: C.Config, out_dir, seeds, progress: bool = True, log=print)
     out = pathlib.Path(out_dir)
     evals = {}
     for s in seeds:
-        path = out / f"seed-{s}"
-        run = RunDir(path)
-        if run.eval() is not None:
-            log(f"seed {s}: finished run in {path}, reused")
-            evals[s] = run.eval()
-            continue
-        resume = run.latest_checkpoint() is not None
-        log(f"seed {s}: {'resuming' if resume else 'training'} {path}")
-        result = train(None if resume else configs[s], path, resume=resume, progress=progress, log=log)
+        result = train_seed(configs[s], out / f"seed-{s}", progress=progress, log=log)
         if result is None:
             return None
         evals[s] = result

@@ -14,6 +14,7 @@ LABELS = (
     "SAC (Brax)",
     "PPO (Brax)",
     "gradient adaptation (MJX)",
+    "random drive search (baseline)",
     "best fixed switch",
     "PAPER_GROUND",
     "Table 1 switch",
@@ -53,13 +54,14 @@ def test_quick_writes_every_row(compare_quick):
         "sac",
         "ppo",
         "gradient",
+        "drive_search",
         "best_switch",
         "paper_ground",
         "paper_switch",
     ]
     for r in table:
         assert 0.0 <= r["success"] <= 1.0 and np.isfinite(r["success_se"]) and r["episodes"] == 4, r
-    for r in table[:4]:  # learners: a real budget spent, a curve with at least one point per seed
+    for r in table[:5]:  # learners: a real budget spent, a curve with at least one point per seed
         assert r["env_steps"] > 0 and r["wall_s"] > 0 and len(r["per_seed_success"]) == 1, r
         assert all(c is not None for c in r["final_curve_success"]), r
     assert (
