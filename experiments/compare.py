@@ -117,9 +117,8 @@ def _first_at(points: list[dict], key: str, target: float = TARGET) -> float | N
 
 
 def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
-    from salamander_mjx import config as C
     from salamander_mjx import learners as L
-    from salamander_mjx import plots, report, rundir
+    from salamander_mjx import plots, rundir
 
     t0 = time.perf_counter()
     out = pathlib.Path(args.out)
@@ -130,83 +129,11 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
     names = L.names()
     made = {n: L.make(n, cfg, **_learner_settings(n, acfg, grad_cfg)) for n in names}
     dirs = {n: [(ddpg_dir if n == "ddpg" else runs / n) / f"seed-{s}" for s in seeds] for n in names}
-    paired = [n for n in names if made[n].paired]
-    if paired != ["ddpg"]:
-        raise SystemExit(
-            f"error: compare evaluates one paired learner, ddpg, beside the fixed gaits; got {paired}"
-        )
-    try:  # refuse a saved run of other settings before anything trains
-        for n in names:
-            for s, d in zip(seeds, dirs[n]):
-                made[n].check(s, d)
-    except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
+    stopped = _train(args, made, dirs, seeds)
+    if stopped is not None:
+        return stopped
 
-    # Training, learner by learner in registry order (a finished run is reused; DDPG resumes).
-    for n in args.train_only or names:
-        for s, d in zip(seeds, dirs[n]):
-            if not made[n].train(s, d, progress=not args.quick):
-                print(
-                    "stopped: the training checkpoint is saved; re-run the same command to resume",
-                    file=sys.stderr,
-                )
-                return 1
-    if args.train_only:
-        print(f"trained {', '.join(args.train_only)} (--train-only): run without it for the comparison")
-        return 0
-
-    cfg_eval = C.from_dict({**C.to_dict(cfg), "seed": 0})  # the eval starts: key i of PRNGKey(0)
-    ddpg_runs = dirs["ddpg"]
-    inputs = {
-        "config": C.to_dict(cfg_eval),
-        "episodes": episodes,
-        "runs": [str(r) for r in ddpg_runs],
-        "checkpoints": [str(rundir.RunDir(r).latest_checkpoint()) for r in ddpg_runs],
-    }
-    stages = rundir.Stages(res_dir, inputs)  # the same inputs as experiments.reproduce's "course"
-    course = stages.get("course", lambda: report.outcomes(cfg_eval, ddpg_runs, episodes))
-    rows = {r["name"]: r for r in course}
-    rows["ddpg"] = rows.pop("policy")
-    rows["ddpg"]["name"] = "ddpg"
-    if rows["ddpg"]["per_seed_success"] is None:  # report.row leaves it out for a single seed
-        rows["ddpg"]["per_seed_success"] = [rows["ddpg"]["success"]]
-
-    # Every other learner's points, learner by learner (a new learner leaves the others' batches
-    # and bits alone): the finals in one batched evaluation on `per_seed` starts, the earlier curve
-    # points in another on the first `n_curve` of those starts (a final's curve point is its first
-    # n_curve episodes: the same starts).
-    n_curve = cfg.train.curve_episodes
-    per_seed = max(n_curve, math.ceil(episodes / len(seeds)))  # a learner's row pools >= episodes
-    points = {n: [made[n].points(d) for d in dirs[n]] for n in names}
-    stages_b = rundir.Stages(
-        res_dir,
-        {
-            "config": C.to_dict(cfg_eval),
-            "episodes": episodes,
-            "curve_episodes": n_curve,
-            "points": {
-                n: [[_point_key(p) for p in pts] for pts in points[n]] for n in names if n not in paired
-            },
-        },
-    )
-    curves = {n: [[_curve_dict(p) for p in pts] for pts in points[n]] for n in paired}
-    for n in names:
-        if n in paired:
-            continue
-        flat = [_point(n, i, p) for i, pts in enumerate(points[n]) for p in pts]
-        finals = [p for p in flat if p["final"]]
-        earlier = [p for p in flat if not p["final"]]
-        fin = stages_b.get(
-            f"{n}_final", lambda: _evaluate(finals, cfg_eval, per_seed, min(n_curve, per_seed))
-        )
-        mids = {}
-        if earlier:
-            mids = stages_b.get(f"{n}_curve", lambda: _evaluate(earlier, cfg_eval, n_curve, n_curve))
-        rows[n] = fin["rows"][n] | {"name": n}
-        pts = fin["points"] + mids.get("points", [])
-        by_steps = lambda p: p["env_steps"]  # noqa: E731
-        curves[n] = [sorted((p for p in pts if p["seed"] == i), key=by_steps) for i in range(len(seeds))]
-
+    rows, curves, timings, per_seed = _evaluate_learners(cfg, made, dirs, episodes, res_dir)
     budget = {n: [made[n].budget(d) for d in dirs[n]] for n in names}
     labels = {n: made[n].label for n in names}
     table = [_learner_row(n, labels[n], rows[n], curves[n], budget[n]) for n in names]
@@ -230,7 +157,7 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
         "seeds": seeds,
         "episodes": episodes,
         "learner_episodes": per_seed,
-        "curve_episodes": n_curve,
+        "curve_episodes": cfg.train.curve_episodes,
         "budget_env_steps": cfg.train.total_env_steps,
         "num_envs": cfg.train.num_envs,
         "settings": {n: made[n].settings() for n in names},
@@ -239,8 +166,7 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
         "table": table,
         "curves": curves,
         "stage_wall_s": {
-            **stages.timings,
-            **stages_b.timings,
+            **timings,
             **{f"{n}_{k}": v for n in names for k, v in made[n].stage_timings.items()},
         },
         "wall_s": time.perf_counter() - t0,
@@ -255,6 +181,95 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
         )
     print(f"wrote {md} and {res_dir}/ in {result['wall_s']:.0f} s")
     return 0
+
+
+def _train(args, made: dict, dirs: dict, seeds) -> int | None:
+    """Refuse saved runs of other settings, then train learner by learner in registry order (a
+    finished run is reused; DDPG resumes). Returns an exit status to stop with, or None."""
+    paired = [n for n in made if made[n].paired]
+    if paired != ["ddpg"]:
+        raise SystemExit(
+            f"error: compare evaluates one paired learner, ddpg, beside the fixed gaits; got {paired}"
+        )
+    try:  # before anything trains
+        for n, learner in made.items():
+            for s, d in zip(seeds, dirs[n]):
+                learner.check(s, d)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    for n in args.train_only or made:
+        for s, d in zip(seeds, dirs[n]):
+            if not made[n].train(s, d, progress=not args.quick):
+                print(
+                    "stopped: the training checkpoint is saved; re-run the same command to resume",
+                    file=sys.stderr,
+                )
+                return 1
+    if args.train_only:
+        print(f"trained {', '.join(args.train_only)} (--train-only): run without it for the comparison")
+        return 0
+    return None
+
+
+def _evaluate_learners(cfg, made: dict, dirs: dict, episodes: int, res_dir: pathlib.Path):
+    """Every learner's final policy and learning curve on the course's evaluation starts (key i of
+    PRNGKey(0)), each evaluation a saved stage. DDPG's seeds (the paired learner) run beside the
+    fixed gaits on `episodes` starts each (the stage experiments.reproduce saves as "course"); its
+    curve is its run's own. Every other learner, learner by learner (a new learner leaves the
+    others' batches and bits alone): its finals in one batched evaluation on `per_seed` starts, its
+    earlier curve points in another on the first `curve_episodes` of those starts (a final's curve
+    point is its first curve_episodes episodes: the same starts). Returns (rows by name, curves by
+    learner, stage timings, per_seed)."""
+    from salamander_mjx import config as C
+    from salamander_mjx import report, rundir
+
+    names = list(made)
+    cfg_eval = C.from_dict({**C.to_dict(cfg), "seed": 0})  # the eval starts: key i of PRNGKey(0)
+    ddpg_runs = dirs["ddpg"]
+    inputs = {
+        "config": C.to_dict(cfg_eval),
+        "episodes": episodes,
+        "runs": [str(r) for r in ddpg_runs],
+        "checkpoints": [str(rundir.RunDir(r).latest_checkpoint()) for r in ddpg_runs],
+    }
+    stages = rundir.Stages(res_dir, inputs)  # the same inputs as experiments.reproduce's "course"
+    course = stages.get("course", lambda: report.outcomes(cfg_eval, ddpg_runs, episodes))
+    rows = {r["name"]: r for r in course}
+    rows["ddpg"] = rows.pop("policy")
+    rows["ddpg"]["name"] = "ddpg"
+    if rows["ddpg"]["per_seed_success"] is None:  # report.row leaves it out for a single seed
+        rows["ddpg"]["per_seed_success"] = [rows["ddpg"]["success"]]
+
+    n_curve = cfg.train.curve_episodes
+    per_seed = max(n_curve, math.ceil(episodes / len(ddpg_runs)))  # a learner's row pools >= episodes
+    points = {n: [made[n].points(d) for d in dirs[n]] for n in names}
+    others = [n for n in names if not made[n].paired]
+    stages_b = rundir.Stages(
+        res_dir,
+        {
+            "config": C.to_dict(cfg_eval),
+            "episodes": episodes,
+            "curve_episodes": n_curve,
+            "points": {n: [[_point_key(p) for p in pts] for pts in points[n]] for n in others},
+        },
+    )
+    curves = {n: [[_curve_dict(p) for p in pts] for pts in points[n]] for n in names if made[n].paired}
+    for n in others:
+        flat = [_point(n, i, p) for i, pts in enumerate(points[n]) for p in pts]
+        finals = [p for p in flat if p["final"]]
+        earlier = [p for p in flat if not p["final"]]
+        fin = stages_b.get(
+            f"{n}_final", lambda: _evaluate(finals, cfg_eval, per_seed, min(n_curve, per_seed))
+        )
+        mids = {}
+        if earlier:
+            mids = stages_b.get(f"{n}_curve", lambda: _evaluate(earlier, cfg_eval, n_curve, n_curve))
+        rows[n] = fin["rows"][n] | {"name": n}
+        pts = fin["points"] + mids.get("points", [])
+        by_steps = lambda p: p["env_steps"]  # noqa: E731
+        curves[n] = [sorted((p for p in pts if p["seed"] == i), key=by_steps) for i in range(len(ddpg_runs))]
+    curves = {n: curves[n] for n in names}  # registry order
+    return rows, curves, {**stages.timings, **stages_b.timings}, per_seed
 
 
 def _learner_settings(name: str, acfg, grad_cfg) -> dict:
