@@ -4,7 +4,8 @@
     rows = report.outcomes(cfg, runs, 128, terrain={"mud_friction": 0.6})     # held-out mud
     t1 = report.table1(rows)                                                 # ours vs the paper
 
-`runs` are training run directories of one configuration (one per seed). The fixed gaits are
+`runs` are one configuration's seeds: each a `policy.Policy` (any learner's final policy) or a
+DDPG training run directory (its latest actor). The fixed gaits are
 evaluated once on `episodes` starts; every run's actor on its own block of starts (the same starts
 for every seed on the trained course, `episodes` each; pooled to `episodes` in all elsewhere), so
 every row of a table rests on at least `episodes` episodes. Everything is deterministic: the starts
@@ -104,8 +105,9 @@ def check_terrain(cfg: Config, terrain: dict | None) -> dict:
 
 
 def actors(runs: Sequence) -> list[policy.Policy]:
-    """The latest actor of each run (one shared name, so every seed reuses one compiled rollout)."""
-    return [policy.actor(rundir.load_actor(r), "policy") for r in runs]
+    """Each seed's policy: a `policy.Policy` as it is (any learner's), or a DDPG run directory's
+    latest actor (one shared name, so every seed reuses one compiled rollout)."""
+    return [r if isinstance(r, policy.Policy) else policy.actor(rundir.load_actor(r), "policy") for r in runs]
 
 
 def outcomes(
@@ -120,7 +122,8 @@ def outcomes(
 
     Args:
       cfg: configuration of the episodes (its seed draws the starts, its terrain is the course).
-      runs: training run directories (one per seed); empty: fixed gaits only.
+      runs: one per seed: a `policy.Policy` (any learner's final policy) or a DDPG training run
+        directory (its latest actor); empty: fixed gaits only.
       episodes: episodes per fixed gait, and per row for the policy.
       fixed: names of fixed gaits (`policy.load`).
       terrain: terrain overrides {name: scalar} (held-out mud), validated.
