@@ -76,6 +76,7 @@ class DriveSearch(Learner):
         out = pathlib.Path(out)
         if (out / "result.json").is_file():
             return True
+        out.mkdir(parents=True, exist_ok=True)
         k, m, steps = self._shape()
         i = ACTION_SPEC.exploration
         lo, hi = float(ACTION_SPEC.low[i]), float(ACTION_SPEC.high[i])
