@@ -11,10 +11,8 @@ identical to an uninterrupted run). The loop itself is `salamander_mjx.training.
 --seeds trains one run per seed into <out>/seed-<s>/ and writes <out>/summary.json (mean, spread
 and each seed's eval) and summary.png; re-running the same command reuses finished seeds and
 resumes a stopped one (`salamander_mjx.training.train_seeds`).
---learner trains another registered learner (`salamander_mjx.learners`: sac, ppo, gradient,
-drive_search) on the same config and budget, and evaluates it as DDPG's runs are: eval.json (its
-final policy beside PAPER_GROUND and the best fixed switch on the same starts, its learning curve)
-and plots/learning_curve.png (`learners.train_and_evaluate`).
+--learner NAME trains another registered learner on the config's budget and evaluates it as
+DDPG's runs are (`salamander_mjx.learners.train_and_evaluate`).
 """
 
 from __future__ import annotations
@@ -32,12 +30,7 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", default=None, help="continue the run in this directory")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--seeds", default=None, help="comma-separated seeds: one run each, and a summary")
-    ap.add_argument(
-        "--learner",
-        default="ddpg",
-        help="which learner (salamander_mjx.learners: ddpg, sac, ppo, gradient, drive_search, ...); "
-        "another than ddpg trains one seed (the config's) into --out and evaluates it as DDPG's runs are",
-    )
+    ap.add_argument("--learner", default="ddpg", help="a registered learner (salamander_mjx.learners)")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. ddpg.tau=0.005 ddpg.actor_lr=1e-4")
     args = ap.parse_args(argv)
     from experiments._setup import set_cpu_devices, setup_jax
@@ -47,18 +40,14 @@ def main(argv=None) -> int:
     import salamander_mjx as sm
 
     try:
-        if args.learner != "ddpg":
-            from salamander_mjx import learners
-
-            learners.learner_class(args.learner)  # refuses an unknown name, listing the registered ones
+        if args.learner != "ddpg":  # an unknown name is refused (ValueError) before anything computes
             if args.seeds is not None or args.resume:
-                raise sm.ConfigError(
-                    f"--learner {args.learner}: one seed per command (the config's seed), no --resume"
-                )
-            cfg = sm.load_config(args.config, args.overrides)
-            stem = pathlib.Path(args.config).stem
-            out = args.out or f"runs/{args.learner}-{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
-            result = learners.train_and_evaluate(args.learner, cfg, out, progress=not args.no_progress)
+                raise sm.ConfigError(f"--learner {args.learner}: one seed per command, no --resume")
+            stem = f"{args.learner}-{pathlib.Path(args.config).stem}"
+            out = args.out or f"runs/{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+            result = sm.learners.train_and_evaluate(
+                args.learner, sm.load_config(args.config, args.overrides), out, progress=not args.no_progress
+            )
         elif args.seeds is not None:
             if args.resume:
                 raise sm.ConfigError("--seeds: not with --resume (re-run the --seeds command to resume)")

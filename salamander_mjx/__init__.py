@@ -5,6 +5,7 @@ Public API (used by notebooks, experiments and tests):
   policy (Policy, load, fixed, by_terrain, actor) what drives the CPG in a rollout
   open_loop, sweep, evaluate                      batched rollouts of one rollout engine (`rollout`)
   training.train                                  a whole training run into a run directory
+  learners (make, names, train_and_evaluate)      every learner behind one interface, by name
   cpg (PARAM_NAMES, PAPER_GROUND, PAPER_MUD, to_action, from_action, simulate), terrain
 """
 
@@ -20,6 +21,7 @@ from salamander_mjx.policy import Policy  # noqa: E402
 from salamander_mjx.rollout import open_loop  # noqa: E402
 from salamander_mjx.sweeps import sweep  # noqa: E402
 from salamander_mjx import training  # noqa: E402  (after the modules it imports lazily)
+from salamander_mjx import learners  # noqa: E402
 
 __all__ = [
     "Config",
@@ -29,6 +31,7 @@ __all__ = [
     "config",
     "cpg",
     "evaluate",
+    "learners",
     "load_config",
     "make_env",
     "open_loop",
