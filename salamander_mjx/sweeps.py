@@ -134,12 +134,13 @@ class _Stats(NamedTuple):
         t_now = (step.t + 1).astype(jnp.float32) * self.dt
         just = jnp.isnan(acc["t_reach"]) & (y_next >= self.target)
         new = {"t_reach": jnp.where(just, t_now, acc["t_reach"]), "bad": acc["bad"] + (1.0 - ok)}
+        params = cpg.from_action(step.action)  # [n, 26] physical, once for every kind
         for slot, k in enumerate(self.kinds):
             on = env_lib.on_terrain(s.obs, slot) & ok
             new[f"v_{k}"] = acc[f"v_{k}"] + jnp.where(on, vy, 0.0)
             new[f"n_{k}"] = acc[f"n_{k}"] + on
             if slot:
-                new[f"p_{k}"] = acc[f"p_{k}"] + jnp.where(on[:, None], cpg.from_action(step.action), 0.0)
+                new[f"p_{k}"] = acc[f"p_{k}"] + jnp.where(on[:, None], params, 0.0)
         return {**new, "y0": acc["y0"], "y": y_next}
 
 
