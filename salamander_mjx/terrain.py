@@ -46,13 +46,6 @@ def _per_env(x, trailing: int, xp=jnp):
     return xp.reshape(x, x.shape + (1,) * trailing)
 
 
-def _spd_solve(a, b, xp=jnp):
-    """Solve a x = b for symmetric positive definite a [..., n, n] and b [..., n]: Cholesky under JAX
-    (as MJX solves its own mass matrix), LAPACK's LU under numpy (batched)."""
-    if xp is jnp:
-        return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(a), b)
-    return xp.linalg.solve(a, b[..., None])[..., 0]
-
 FIELDS = tuple(TerrainConfig.__dataclass_fields__)
 BUILD_TIME_FIELDS = ("contact_stiffness", "contact_damping")
 """Terrain fields read when the model is built (the contacts' solref): set them in the config;
@@ -61,6 +54,16 @@ PER_ENV_FIELDS = tuple(f for f in FIELDS if f not in BUILD_TIME_FIELDS)
 DEPTH_FIELDS = ("mud_depth", "mud_foot_depth_intact", "mud_foot_depth_liquid")
 """The support depths in mud (bellies, feet in intact and in liquefied mud): one value for all three
 is course v2's unyielding mud of that depth."""
+
+
+def _cross(a, b, xp=jnp):
+    """Cross product over the last axis (jnp.cross under JAX; written out under numpy, whose
+    np.cross is slow on small trailing axes)."""
+    if xp is jnp:
+        return jnp.cross(a, b)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack(np.broadcast_arrays(a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
 
 
 @struct.dataclass
@@ -232,14 +235,20 @@ def point_velocity(
 ) -> jax.Array:
     """World linear velocity [..., n, 3] of points [..., n, 3] fixed to `bodies` [n] (MuJoCo c-frame)."""
     ang, lin = cvel[..., bodies, :3], cvel[..., bodies, 3:]
-    return lin + xp.cross(ang, points - subtree_com[..., root, None, :])
+    return lin + _cross(ang, points - subtree_com[..., root, None, :], xp)
 
 
 def point_jacobians(cdof: jax.Array, subtree_com: jax.Array, chain: np.ndarray, root: int, points, xp=jnp):
     """Translational Jacobians [..., n, 3, nv] of points [..., n, 3]; chain [n, nv] marks the dofs
     that move each point's body (its ancestors' dofs)."""
     offset = points - subtree_com[..., root, None, :]  # [..., n, 3]
-    jp = cdof[..., None, :, 3:] + xp.cross(cdof[..., None, :, :3], offset[..., :, None, :])  # [..., n, nv, 3]
+    if xp is np:  # row by row in the [..., n, 3, nv] layout (numpy's cross and swap copy a lot)
+        ang, lin = np.moveaxis(cdof[..., None, :, :3], -1, 0), np.moveaxis(cdof[..., None, :, 3:], -1, 0)
+        o = np.moveaxis(offset[..., :, None, :], -1, 0)  # [3][..., n, 1]
+        nxt = lambda i, j: (i + j) % 3  # noqa: E731
+        rows = [lin[i] + ang[nxt(i, 1)] * o[nxt(i, 2)] - ang[nxt(i, 2)] * o[nxt(i, 1)] for i in range(3)]
+        return np.stack(rows, axis=-2) * chain[:, None, :]
+    jp = cdof[..., None, :, 3:] + _cross(cdof[..., None, :, :3], offset[..., :, None, :], xp)  # [.,n,nv,3]
     return xp.swapaxes(jp * xp.asarray(chain, cdof.dtype)[:, :, None], -1, -2)
 
 
@@ -272,22 +281,13 @@ def mud_forces(
     belly, feet = idx.belly_geoms, idx.foot_geoms
     geoms = np.concatenate([belly, feet])
     pts = data.geom_xpos[..., geoms, :]
-    J = point_jacobians(data.cdof, data.subtree_com, idx.point_chain, idx.root_body, pts, xp)
-    # Damping tensors [..., n, 3, 3].
-    axis = data.geom_xmat[..., belly, :, 2]  # capsule axis = the link's lateral direction (world)
-    lateral = xp.where(np.array([True, True, False]), axis, 0.0)
-    lateral = lateral / xp.maximum(xp.linalg.norm(lateral, axis=-1, keepdims=True), 1e-6)
-    ez = xp.asarray(np.array([0.0, 0.0, 1.0], np.float32), lateral.dtype)
-    along = xp.cross(ez, lateral)  # the link's long axis in the horizontal plane
-    outer = lambda a: a[..., :, None] * a[..., None, :]  # noqa: E731
-    tangential, normal = _per_env(tp.mud_drag_tangential, 3, xp), _per_env(tp.mud_drag_normal, 3, xp)
-    d_link = tangential * outer(along) + normal * (outer(lateral) + outer(ez))
-    eye = xp.asarray(np.eye(3, dtype=np.float32), lateral.dtype)
-    d_foot = xp.broadcast_to(_per_env(tp.mud_drag_foot, 3, xp) * eye, d_link.shape[:-3] + (len(feet), 3, 3))
     nb = len(belly)
     depth = [immersion(pts[..., :nb, 2], link_radius, xp), immersion(pts[..., nb:, 2], foot_radius, xp)]
     w = mud_weight(tp, pts[..., 1], xp) * xp.concatenate(depth, axis=-1)
-    D = w[..., None, None] * xp.concatenate([d_link, d_foot], axis=-3)
+    if xp is np:
+        return _host_mud_forces(tp, data, M, idx, sim_dt, w)
+    D = _damping_tensors(tp, data.geom_xmat[..., belly, :, :], w, len(feet), xp)
+    J = point_jacobians(data.cdof, data.subtree_com, idx.point_chain, idx.root_body, pts, xp)  # [n, 3, nv]
     # Products written as multiply-and-sum, not dot: XLA's CPU dot kernels round differently with
     # the batch size, and a sweep's result must not depend on how it is chunked (tests/test_sweep.py).
     DJ = xp.sum(D[..., :, :, :, None] * J[..., :, None, :, :], axis=-2)  # [..., n, 3, nv]
@@ -297,8 +297,48 @@ def mud_forces(
     # qvel is current (data.cvel is from the forward pass before the last integration, one step
     # old: a lagged velocity in a stiff damping loop is unstable).
     Mv = xp.sum(M * data.qvel[..., None, :], axis=-1)
-    z = _spd_solve(M + sim_dt * C, Mv, xp)
+    z = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M + sim_dt * C), Mv)
     return -xp.sum(C * z[..., None, :], axis=-1)
+
+
+def _damping_tensors(tp: TerrainParams, belly_xmat, w, n_feet: int, xp=jnp):
+    """The parts' damping tensors D [..., n, 3, 3] (`mud_forces`) from the belly geoms' frames
+    [..., n_belly, 3, 3] and the parts' mud weights w [..., n] (s(y) x immersion)."""
+    axis = belly_xmat[..., 2]  # capsule axis = the link's lateral direction (world)
+    lateral = xp.where(np.array([True, True, False]), axis, 0.0)
+    lateral = lateral / xp.maximum(xp.linalg.norm(lateral, axis=-1, keepdims=True), 1e-6)
+    ez = xp.asarray(np.array([0.0, 0.0, 1.0], np.float32), lateral.dtype)
+    along = _cross(ez, lateral, xp)  # the link's long axis in the horizontal plane
+    outer = lambda a: a[..., :, None] * a[..., None, :]  # noqa: E731
+    tangential, normal = _per_env(tp.mud_drag_tangential, 3, xp), _per_env(tp.mud_drag_normal, 3, xp)
+    d_link = tangential * outer(along) + normal * (outer(lateral) + outer(ez))
+    eye = xp.asarray(np.eye(3, dtype=np.float32), lateral.dtype)
+    d_foot = xp.broadcast_to(_per_env(tp.mud_drag_foot, 3, xp) * eye, d_link.shape[:-3] + (n_feet, 3, 3))
+    return w[..., None, None] * xp.concatenate([d_link, d_foot], axis=-3)
+
+
+def _host_mud_forces(tp: TerrainParams, data, M, idx, sim_dt: float, w):
+    """`mud_forces` in numpy (the C backend's host loop; data fields [num_envs, ...], w [num_envs,
+    n]): the same law, -C (M + h C)^-1 M qvel with C = sum_i J_i^T D_i J_i, with the products as
+    batched matmuls (numpy rounds each env the same at any batch size) and only for the envs with
+    a part in the mud; elsewhere D = 0, so C = 0 and the force is exactly 0 (the JAX path's -0 x z)."""
+    qvel = data.qvel
+    out = np.zeros_like(qvel)
+    on = np.flatnonzero(np.any(w > 0.0, axis=-1))
+    if on.size == 0:
+        return out
+    belly, geoms = idx.belly_geoms, np.concatenate([idx.belly_geoms, idx.foot_geoms])
+    tp_on = jax.tree.map(lambda x: np.asarray(x)[on], tp)
+    D = _damping_tensors(tp_on, data.geom_xmat[on][:, belly], w[on], len(idx.foot_geoms), np)
+    J = point_jacobians(data.cdof[on], data.subtree_com[on], idx.point_chain, idx.root_body,
+                        data.geom_xpos[on][:, geoms], np)  # [k, n, 3, nv]
+    k, nv = len(on), qvel.shape[-1]
+    DJ = (D @ J).reshape(k, -1, nv)  # [k, 3n, nv]
+    C = np.swapaxes(J.reshape(k, -1, nv), 1, 2) @ DJ  # [k, nv, nv]
+    Mk, v = M[on], qvel[on][..., None]
+    z = np.linalg.solve(Mk + sim_dt * C, Mk @ v)
+    out[on] = -(C @ z)[..., 0]
+    return out
 
 
 # ----- yielding mud under the feet ---------------------------------------------------------
@@ -354,8 +394,13 @@ def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float, x
     feet = idx.foot_geoms
     pts = data.geom_xpos[..., feet, :]  # [..., 4, 3]
     chain = idx.point_chain[len(idx.belly_geoms) :]
-    J = point_jacobians(data.cdof, data.subtree_com, chain, idx.root_body, pts, xp)  # [..., 4, 3, nv]
-    u = xp.sum(J * data.qvel[..., None, None, :], axis=-1)  # [..., 4, 3] foot velocity through the mud
+    if xp is np:  # J qvel without J: chain-masked sums of cdof qvel (the same velocity, fewer flops)
+        motion = data.cdof * data.qvel[..., :, None]  # [..., nv, 6]
+        ang, lin = chain @ motion[..., :3], chain @ motion[..., 3:]  # [..., 4, 3]
+        u = lin + _cross(ang, pts - data.subtree_com[..., idx.root_body, None, :], np)
+    else:
+        J = point_jacobians(data.cdof, data.subtree_com, chain, idx.root_body, pts, xp)  # [..., 4, 3, nv]
+        u = xp.sum(J * data.qvel[..., None, None, :], axis=-1)  # [..., 4, 3] foot velocity through the mud
     speed = xp.sqrt(xp.sum(u * u, axis=-1) + 1e-8)
     blend = mud_weight(tp, pts[..., 1], xp)
     w = blend * immersion(pts[..., 2], foot_radius, xp)

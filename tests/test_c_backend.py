@@ -137,3 +137,46 @@ def test_the_trainer_runs_unchanged_with_the_c_backend(tmp_path):
     rows = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["env_steps"] == 96 and rows[-1]["updates"] > 0
     assert all(r["bad_states"] == 0 for r in rows)
+
+
+def test_the_host_loop_runs_the_envs_own_laws_in_numpy():
+    """The substep laws (servo targets and envelope, mud state, mud forces, contact properties, peak
+    speeds) written once against an array namespace: numpy float64 over a batch (the C backend's host
+    loop) against jax.numpy float32 per env (the MJX path), on states along a walk into mud with the
+    mud's state moving, including envs with no part in mud (their mud force is exactly 0)."""
+    from types import SimpleNamespace
+
+    from mujoco import mjx
+
+    env = sm.make_env(sm.load_config("smoke", ["terrain.mud_start=0.3", "sim.ctrl_dt=0.25"]))
+    n = 8
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(4), n))
+    a = jnp.broadcast_to(sm.cpg.to_action(sm.cpg.PAPER_GROUND), (n, 26))
+    step = jax.jit(env.step_batch)
+    for _ in range(8):
+        s = step(s, a)
+    d, tp = s.pipeline_state, s.info["terrain"]
+    tp = tp.replace(mud_start=jnp.where(jnp.arange(n) % 2 == 0, tp.mud_start, 10.0))  # odd envs: no mud
+    body, limb = jnp.zeros((n, 6)), jnp.asarray(d.qpos[:, env.idx.limb_qpos]) + 0.3
+    m_dense = jax.vmap(lambda x: mjx.full_m(env.mjx_model, x))(d)
+    ref = jax.vmap(env.substep_laws)(tp, d, body, limb)
+    ref_contact = jax.vmap(env.contact_properties)(tp, d, ref[2])
+    ref_peak = jax.vmap(lambda x: env._peak(x, jnp.zeros(2)))(d)
+    f64 = lambda x: np.asarray(x, np.float64)  # noqa: E731
+    fields = ("qpos", "qvel", "geom_xpos", "geom_xmat", "cdof", "subtree_com", "cvel", "xipos", "userdata")
+    host = SimpleNamespace(**{f: f64(getattr(d, f)) for f in fields})
+    tp_np = jax.tree.map(f64, tp)
+    got = env.substep_laws(tp_np, host, f64(body), f64(limb), f64(m_dense), np)
+    got_contact = env.contact_properties(tp_np, host, got[2], np)
+    got_peak = env._peak(host, np.zeros((n, 2)), np)
+    qfrc = np.asarray(ref[1])
+    in_mud = np.abs(qfrc).max(axis=1) > 0
+    assert in_mud.any() and (~in_mud).any(), in_mud  # the premise: both kinds of env
+    assert np.abs(np.asarray(ref[2])).max() > 1e-3  # and the mud's state moved
+    np.testing.assert_array_equal(got[1][~in_mud], 0.0)
+    # float32 per env against float64: rounding-level tolerances (the mud force through a 16 x 16 solve).
+    pairs = [(ref[0], got[0], 1e-5), (ref[1], got[1], 1e-3 * np.abs(qfrc).max()), (ref[2], got[2], 1e-5),
+             (ref_contact[0], got_contact[0], 1e-5), (ref_contact[1], got_contact[1], 1e-6),
+             (ref_peak, got_peak, 1e-4)]
+    for r, g, tol in pairs:
+        np.testing.assert_allclose(g, np.asarray(r, np.float64), atol=tol)
