@@ -169,10 +169,7 @@ class SalamanderEnv(Env):
             np.asarray(m.actuator_forcerange[:, 1], np.float32),
         )
         self.c_physics = (
-            cphysics.CPhysics(
-                self.mj_model, self.idx.contact_geoms, self.cfg.sim.c_threads,
-                cphysics.Laws(self.substep_laws, self.contact_properties, self._peak),
-            )
+            cphysics.CPhysics(self.mj_model, self.idx.contact_geoms, self.cfg.sim.c_threads)
             if self.cfg.sim.backend == "c"
             else None
         )
@@ -337,18 +334,13 @@ class SalamanderEnv(Env):
         env_first = lambda t: jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), t)  # noqa: E731
         cs_t, (body, limb) = self._cpg_substeps(env_last(u), env_last(state.info["cpg"]), self.n_substeps)
         setpoints = (jnp.moveaxis(body, -1, 1), jnp.moveaxis(limb, -1, 1))  # [n_substeps, num_envs, 6 / 4]
-        if self.c_physics is not None:  # the whole substep loop in one host call for the batch
-            data, peak = jax.vmap(self.c_physics.control_step, in_axes=(0, 0, 1, 1))(
-                state.info["terrain"], state.pipeline_state, *setpoints
-            )
-        else:
-            data, peak = self._physics_substeps(
-                jax.vmap(self._physics_substep_traced),
-                state.info["terrain"],
-                state.pipeline_state,
-                setpoints,
-                jnp.zeros((action.shape[0], 2), jnp.float32),
-            )
+        data, peak = self._physics_substeps(
+            jax.vmap(self._physics_substep_traced),
+            state.info["terrain"],
+            state.pipeline_state,
+            setpoints,
+            jnp.zeros((action.shape[0], 2), jnp.float32),
+        )
         cs = env_first(cs_t)
         return jax.vmap(self._finish_step)(state, params, data, cs, peak)
 
@@ -442,41 +434,25 @@ class SalamanderEnv(Env):
         phases [4] (rad), the mud's state under each foot (`terrain.mud_state`, in `data.userdata`),
         terrain contact properties and mud forces from `data`, then `mjx.step` (sim.backend=mjx) or
         C MuJoCo's `mj_step` (sim.backend=c, `cphysics`)."""
+        ctrl = self.servo_targets_from(body_setpoints, limb_phase, data.qpos)
+        ctrl = self.limit_servo_speed(ctrl, data)
+        mud = terrain.mud_state(tp, data, self.idx, self.cfg.sim.sim_dt, C.FOOT_RADIUS)
+        data = data.replace(ctrl=ctrl, qfrc_applied=self.mud_forces(tp, data), userdata=mud)
         if self.c_physics is not None:
-            return self.c_physics.control_step(tp, data, body_setpoints[None], limb_phase[None])[0]
-        ctrl, qfrc, mud = self.substep_laws(tp, data, body_setpoints, limb_phase)
-        data = data.replace(ctrl=ctrl, qfrc_applied=qfrc, userdata=mud)
+            g = self.idx.contact_geoms
+            depth = terrain.contact_depths(tp, self.idx, mud)
+            friction, margin = terrain.contact_properties(tp, data.geom_xpos[g, 1], depth)
+            return self.c_physics.step(data, friction, margin)
         return mjx.step(terrain.apply_to_model(self.mjx_model, tp, self.idx, data), data)
-
-    def substep_laws(self, tp: terrain.TerrainParams, data, body_setpoints, limb_phase, M=None, xp=jnp):
-        """What one physics substep applies before it steps, from the state in `data` (or any object
-        with mjx.Data's field names; leading batch axes allowed): (servo targets [..., 10] after the
-        speed envelope, mud forces qfrc_applied [..., nv], the new mud state [..., 8]). Written once
-        against the array namespace `xp`: jax.numpy here (MJX), numpy in the C backend's host loop
-        (`cphysics`), with M the dense mass matrix there."""
-        ctrl = self.servo_targets_from(body_setpoints, limb_phase, data.qpos, xp)
-        ctrl = self.limit_servo_speed(ctrl, data, xp)
-        mud = terrain.mud_state(tp, data, self.idx, self.cfg.sim.sim_dt, C.FOOT_RADIUS, xp)
-        return ctrl, self.mud_forces(tp, data, M, xp), mud
-
-    def contact_properties(self, tp: terrain.TerrainParams, data, mud, xp=jnp):
-        """Friction [..., n_contact, 3] and margin [..., n_contact] of the robot's contact geoms
-        (`terrain.contact_properties`) at the geom positions of `data` on mud in state `mud`."""
-        g = self.idx.contact_geoms
-        depth = terrain.contact_depths(tp, self.idx, mud, xp)
-        return terrain.contact_properties(tp, data.geom_xpos[..., g, 1], depth, xp)
 
     def _integrate(self, u, tp, data, cs, n: int):
         """`n` physics substeps of one env: (data, cpg state, the peak |qvel| and girdle speed over
         the substeps [2], `_peak`): the CPG's n steps first (it does not depend on the physics), then
         n physics substeps reading their setpoints. `step_batch` runs the same two scans batched."""
         cs, setpoints = self._cpg_substeps(u, cs, n)
-        if self.c_physics is not None:  # the whole substep loop in one host call
-            data, peak = self.c_physics.control_step(tp, data, *setpoints)
-        else:
-            data, peak = self._physics_substeps(
-                self._physics_substep_traced, tp, data, setpoints, jnp.zeros(2, jnp.float32)
-            )
+        data, peak = self._physics_substeps(
+            self._physics_substep_traced, tp, data, setpoints, jnp.zeros(2, jnp.float32)
+        )
         return data, cs, peak
 
     def _cpg_substeps(self, u: cpg.Unpacked, cs: cpg.CPGState, n: int):
@@ -505,37 +481,34 @@ class SalamanderEnv(Env):
         data = self.physics_substep(tp, data, body_setpoints, limb_phase)
         return data, self._peak(data, peak)
 
-    def _peak(self, data, peak, xp=jnp):
-        """peak [..., 2]: the largest |qvel| and the largest girdle speed [m/s] seen in any substep so
-        far, updated with `data` (inf if NaN; `xp` the array namespace, as `substep_laws`)."""
-        speed = xp.max(xp.abs(xp.nan_to_num(data.qvel, nan=np.inf)), axis=-1)
+    def _peak(self, data, peak):
+        """peak [2]: the largest |qvel| and the largest girdle speed [m/s] seen in any substep so
+        far, updated with `data` (inf if NaN)."""
+        speed = jnp.max(jnp.abs(jnp.nan_to_num(data.qvel, nan=jnp.inf)))
         g = self.idx.girdle_bodies
-        root = self.idx.root_body
-        girdle = terrain.point_velocity(data.cvel, data.subtree_com, g, root, data.xipos[..., g, :], xp)
-        girdle = xp.max(xp.nan_to_num(xp.linalg.norm(girdle, axis=-1), nan=np.inf), axis=-1)
-        return xp.maximum(peak, xp.stack([speed, girdle], axis=-1))
+        girdle = terrain.point_velocity(data.cvel, data.subtree_com, g, self.idx.root_body, data.xipos[g])
+        girdle = jnp.max(jnp.nan_to_num(jnp.linalg.norm(girdle, axis=-1), nan=jnp.inf))
+        return jnp.maximum(peak, jnp.stack([speed, girdle]))
 
-    def servo_targets_from(self, body_setpoints: jax.Array, limb_phase: jax.Array, qpos: jax.Array, xp=jnp):
-        """Actuator targets [..., 10]: body Theta_k (eq. 7), then each limb's q + e (eq. 8), with e
-        the limb's lag behind g theta (`limb_lag`) where it lags and 0 (hold) where it runs ahead."""
-        q_limb = qpos[..., self.idx.limb_qpos]
-        lag = limb_lag(limb_phase, q_limb, xp)
-        return xp.concatenate([body_setpoints, q_limb + xp.maximum(lag, 0.0)], axis=-1)
+    def servo_targets_from(self, body_setpoints: jax.Array, limb_phase: jax.Array, qpos: jax.Array):
+        """Actuator targets [10]: body Theta_k (eq. 7), then each limb's q + e (eq. 8), with e the
+        limb's lag behind g theta (`limb_lag`) where it lags and 0 (hold) where it runs ahead."""
+        q_limb = qpos[self.idx.limb_qpos]
+        lag = limb_lag(limb_phase, q_limb)
+        return jnp.concatenate([body_setpoints, q_limb + jnp.maximum(lag, 0.0)])
 
-    def limit_servo_speed(self, ctrl: jax.Array, data, xp=jnp) -> jax.Array:
-        """Targets [..., 10] after the servos' torque-speed envelope at the state of `data` (`servo`;
+    def limit_servo_speed(self, ctrl: jax.Array, data) -> jax.Array:
+        """Targets [10] after the servos' torque-speed envelope at the state of `data` (`servo`;
         unchanged when robot.servo_no_load_speed is 0)."""
         kp, kv, torque = self._servo
         r = self.cfg.robot
-        q, qdot = data.qpos[..., self.idx.joint_qpos], data.qvel[..., self.idx.joint_dof]
-        speeds = r.servo_rated_speed, r.servo_no_load_speed
-        return servo.limit_speed(ctrl, q, qdot, kp, kv, torque, *speeds, xp)
+        q, qdot = data.qpos[self.idx.joint_qpos], data.qvel[self.idx.joint_dof]
+        return servo.limit_speed(ctrl, q, qdot, kp, kv, torque, r.servo_rated_speed, r.servo_no_load_speed)
 
-    def mud_forces(self, tp: terrain.TerrainParams, data, M=None, xp=jnp) -> jax.Array:
-        """Mud resistance as qfrc_applied [..., nv] for the current state of `data` (M: its dense mass
-        matrix, default from `data`; `xp` as `substep_laws`)."""
+    def mud_forces(self, tp: terrain.TerrainParams, data) -> jax.Array:
+        """Mud resistance as qfrc_applied [nv] for the current state of `data`."""
         return terrain.mud_forces(
-            tp, self.mjx_model, data, self.idx, self.cfg.sim.sim_dt, C.LINK_HALF_HEIGHT, C.FOOT_RADIUS, M, xp
+            tp, self.mjx_model, data, self.idx, self.cfg.sim.sim_dt, C.LINK_HALF_HEIGHT, C.FOOT_RADIUS
         )
 
     # ----- observation ---------------------------------------------------------------------
@@ -573,12 +546,12 @@ LIMB_AHEAD = 0.5 * np.pi
 by almost a whole turn [rad]."""
 
 
-def limb_lag(target_phase: jax.Array, q: jax.Array, xp=jnp) -> jax.Array:
+def limb_lag(target_phase: jax.Array, q: jax.Array) -> jax.Array:
     """How far each limb angle q lags its wrapped setpoint g theta, in [-LIMB_AHEAD, 2 pi -
     LIMB_AHEAD) [rad]. A limb stalled behind its oscillator keeps a positive lag (it is pushed
     forwards) until it is lapped; a symmetric wrap to [-pi, pi) would command it backwards as
     soon as it fell half a turn behind."""
-    return xp.mod(target_phase - q + LIMB_AHEAD, 2.0 * np.pi) - LIMB_AHEAD
+    return jnp.mod(target_phase - q + LIMB_AHEAD, 2.0 * np.pi) - LIMB_AHEAD
 
 
 def _all_finite(x: jax.Array) -> jax.Array:

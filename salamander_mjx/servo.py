@@ -13,9 +13,8 @@ speed. Here, with w_r `robot.servo_rated_speed` and w_0 `robot.servo_no_load_spe
 in the direction of w (motoring); against it (braking) the full T stays available. Where the PD
 torque, clamped to +-T, exceeds what is available, the target is moved so that the actuator's own
 law gives exactly the available torque (ctrl' = q + (tau' + kv qdot) / kp); elsewhere ctrl is
-untouched (bit for bit). The law is applied before every physics substep by both backends (in JAX
-on the MJX path, in numpy in the C backend's host loop: `xp`), and it is differentiable almost
-everywhere. `servo_no_load_speed = 0`
+untouched (bit for bit). The law is applied in JAX before the physics step, so both backends
+(MJX, C) carry it, and it is differentiable almost everywhere. `servo_no_load_speed = 0`
 switches it off (course v2).
 """
 
@@ -24,27 +23,26 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 
-def available_torque(speed, torque, rated_speed: float, no_load_speed: float, xp=jnp):
+def available_torque(speed, torque, rated_speed: float, no_load_speed: float):
     """Torque [N m] a servo can apply in the direction it turns at joint speed `speed` [rad/s]
-    (any shape; `torque` its limit, broadcastable; `xp` the array namespace, jax.numpy or numpy)."""
-    frac = xp.clip((no_load_speed - xp.abs(speed)) / (no_load_speed - rated_speed), 0.0, 1.0)
+    (any shape; `torque` its limit, broadcastable)."""
+    frac = jnp.clip((no_load_speed - jnp.abs(speed)) / (no_load_speed - rated_speed), 0.0, 1.0)
     return torque * frac
 
 
-def limit_speed(ctrl, q, qdot, kp, kv, torque, rated_speed: float, no_load_speed: float, xp=jnp):
-    """Position targets [..., n_act] whose PD torque respects the torque-speed envelope.
+def limit_speed(ctrl, q, qdot, kp, kv, torque, rated_speed: float, no_load_speed: float):
+    """Position targets [n_act] whose PD torque respects the torque-speed envelope.
 
-    Args: ctrl [..., n_act] targets [rad]; q, qdot [..., n_act] joint angles [rad] and speeds
-    [rad/s]; kp, kv, torque [n_act] the actuators' gains and torque limits; rated_speed,
-    no_load_speed [rad/s] (module docstring; no_load_speed 0: returns ctrl unchanged); xp the
-    array namespace (jax.numpy, or numpy in the C backend's host loop).
+    Args: ctrl [n_act] targets [rad]; q, qdot [n_act] joint angles [rad] and speeds [rad/s]; kp, kv,
+    torque [n_act] the actuators' gains and torque limits; rated_speed, no_load_speed [rad/s]
+    (module docstring; no_load_speed 0: returns ctrl unchanged).
     """
     if no_load_speed <= 0.0:
         return ctrl
     tau = kp * (ctrl - q) - kv * qdot
-    cap = available_torque(qdot, torque, rated_speed, no_load_speed, xp)
-    hi = xp.where(qdot > 0.0, cap, torque)
-    lo = xp.where(qdot < 0.0, -cap, -torque)
+    cap = available_torque(qdot, torque, rated_speed, no_load_speed)
+    hi = jnp.where(qdot > 0.0, cap, torque)
+    lo = jnp.where(qdot < 0.0, -cap, -torque)
     # Only where the envelope is tighter than the actuator's own +-T clamp (which MuJoCo applies).
-    bind = (xp.minimum(tau, torque) > hi) | (xp.maximum(tau, -torque) < lo)
-    return xp.where(bind, q + (xp.clip(tau, lo, hi) + kv * qdot) / kp, ctrl)
+    bind = (jnp.minimum(tau, torque) > hi) | (jnp.maximum(tau, -torque) < lo)
+    return jnp.where(bind, q + (jnp.clip(tau, lo, hi) + kv * qdot) / kp, ctrl)

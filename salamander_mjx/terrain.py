@@ -32,20 +32,6 @@ from salamander_mjx.config import TerrainConfig
 from salamander_mjx import constants as C
 from salamander_mjx.constants import SOLIMP_DMAX, TERRAIN_KINDS
 
-# The substep's terrain physics (mud_weight, contact_properties, contact_depths, immersion,
-# point_velocity, point_jacobians, mud_forces, mud_state) is written once against an array namespace
-# `xp`: jax.numpy (default; the MJX path, traced per env and vmapped) or numpy (sim.backend=c's host
-# loop, `cphysics`, float64 over a batch). Leading batch axes are allowed throughout: a TerrainParams
-# field is a scalar per env ([] under vmap, [num_envs] on the host) and is broadcast with `_per_env`.
-
-
-def _per_env(x, trailing: int, xp=jnp):
-    """A per-env terrain parameter (shape [] or [num_envs]) reshaped to broadcast against an array with
-    `trailing` more axes per env."""
-    x = xp.asarray(x)
-    return xp.reshape(x, x.shape + (1,) * trailing)
-
-
 FIELDS = tuple(TerrainConfig.__dataclass_fields__)
 BUILD_TIME_FIELDS = ("contact_stiffness", "contact_damping")
 """Terrain fields read when the model is built (the contacts' solref): set them in the config;
@@ -54,16 +40,6 @@ PER_ENV_FIELDS = tuple(f for f in FIELDS if f not in BUILD_TIME_FIELDS)
 DEPTH_FIELDS = ("mud_depth", "mud_foot_depth_intact", "mud_foot_depth_liquid")
 """The support depths in mud (bellies, feet in intact and in liquefied mud): one value for all three
 is course v2's unyielding mud of that depth."""
-
-
-def _cross(a, b, xp=jnp):
-    """Cross product over the last axis (jnp.cross under JAX; written out under numpy, whose
-    np.cross is slow on small trailing axes)."""
-    if xp is jnp:
-        return jnp.cross(a, b)
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack(np.broadcast_arrays(a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
 
 
 @struct.dataclass
@@ -138,14 +114,14 @@ RAMP_WIDTHS = 7.5
 quintic ramp's steepest slope, 15 / (8 x 7.5 w) = 1 / (4 w), is that of a logistic of scale w."""
 
 
-def edge_ramp(x: jax.Array, xp=jnp) -> jax.Array:
+def edge_ramp(x: jax.Array) -> jax.Array:
     """Quintic smootherstep of x [-]: 0 for x <= 0, 1 for x >= 1, 6x^5 - 15x^4 + 10x^3 between
     (C2: value, slope and curvature continuous; exactly 0 and 1 outside the ramp)."""
-    x = xp.clip(x, 0.0, 1.0)
+    x = jnp.clip(x, 0.0, 1.0)
     return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
 
-def mud_weight(tp: TerrainParams, y: jax.Array, xp=jnp) -> jax.Array:
+def mud_weight(tp: TerrainParams, y: jax.Array) -> jax.Array:
     """How much of the mud's properties apply at course position y [m]: 0 ground, 1 mud.
 
     A product of two quintic ramps (`edge_ramp`), each RAMP_WIDTHS x `transition_width` wide and
@@ -153,10 +129,8 @@ def mud_weight(tp: TerrainParams, y: jax.Array, xp=jnp) -> jax.Array:
     3.75 w outside the mud and exactly 1 farther than that inside it, so a property of mud the robot
     has not reached cannot change its motion by a single bit (a logistic blend never reaches 0:
     its 1e-9 of mud margin and drag on firm ground moved PAPER_GROUND's progress)."""
-    n = xp.ndim(y) - xp.ndim(tp.mud_start)  # y's axes past the env's (y [..., n_points] or [])
-    start, end = _per_env(tp.mud_start, n, xp), _per_env(tp.mud_end, n, xp)
-    span = RAMP_WIDTHS * _per_env(tp.transition_width, n, xp)
-    return edge_ramp((y - start) / span + 0.5, xp) * edge_ramp((end - y) / span + 0.5, xp)
+    span = RAMP_WIDTHS * tp.transition_width
+    return edge_ramp((y - tp.mud_start) / span + 0.5) * edge_ramp((tp.mud_end - y) / span + 0.5)
 
 
 KIND_REGIONS = {
@@ -179,25 +153,23 @@ def terrain_kind(tp: TerrainParams, y: jax.Array, kinds=("ground", "mud")) -> ja
     return kind
 
 
-def contact_properties(tp: TerrainParams, y: jax.Array, depth: jax.Array | None = None, xp=jnp):
+def contact_properties(tp: TerrainParams, y: jax.Array, depth: jax.Array | None = None):
     """Friction [n, 3] and contact margin [n] (m, <= 0) of contact geoms at positions y [n] (m).
 
     The margin -depth s(y) lowers the surface that carries a geom to where the mud supports it:
     `depth` [n] (m) per geom, default `mud_depth` (a belly's; the robot's feet have their own,
     `contact_depths`)."""
-    s = mud_weight(tp, y, xp)
-    ground, mud = _per_env(tp.ground_friction, 1, xp), _per_env(tp.mud_friction, 1, xp)
-    mu = (1.0 - s) * ground + s * mud
-    friction = xp.stack([mu, xp.full_like(mu, 0.005), xp.full_like(mu, 1e-4)], axis=-1)
-    return friction, -(_per_env(tp.mud_depth, 1, xp) if depth is None else depth) * s
+    s = mud_weight(tp, y)
+    mu = (1.0 - s) * tp.ground_friction + s * tp.mud_friction
+    friction = jnp.stack([mu, jnp.full_like(mu, 0.005), jnp.full_like(mu, 1e-4)], axis=-1)
+    return friction, -(tp.mud_depth if depth is None else depth) * s
 
 
-def contact_depths(tp: TerrainParams, idx, userdata: jax.Array, xp=jnp) -> jax.Array:
+def contact_depths(tp: TerrainParams, idx, userdata: jax.Array) -> jax.Array:
     """Support depth [n_contact] (m) of the robot's contact geoms in mud (`idx.contact_geoms`: the
     bellies at `mud_depth`, then each foot's own from the mud state, `foot_support_depth`)."""
-    feet = foot_support_depth(tp, userdata, xp)
-    belly = xp.broadcast_to(_per_env(tp.mud_depth, 1, xp), feet.shape[:-1] + (len(idx.belly_geoms),))
-    return xp.concatenate([belly, feet], axis=-1)
+    belly = jnp.broadcast_to(tp.mud_depth, (len(idx.belly_geoms),))
+    return jnp.concatenate([belly, foot_support_depth(tp, userdata)])
 
 
 def apply_to_model(model, tp: TerrainParams, idx, data):
@@ -220,42 +192,33 @@ def apply_to_model(model, tp: TerrainParams, idx, data):
     )
 
 
-def immersion(pos_z: jax.Array, radius: float, xp=jnp) -> jax.Array:
+def immersion(pos_z: jax.Array, radius: float) -> jax.Array:
     """Immersed fraction [n] of a sphere or horizontal capsule of `radius` centred at height pos_z
     [n] below the mud surface z = 0: 0 above it, 1 fully under, linear in the depth of its lowest
     point in between (softened over ~1 mm so that it is smooth)."""
     depth = (radius - pos_z) / (2.0 * radius)
     k = 2.0 * radius / 1e-3
-    softplus = lambda x: xp.logaddexp(x, 0.0)  # noqa: E731  (jax.nn.softplus's own definition)
-    return (softplus(k * depth) - softplus(k * (depth - 1.0))) / k
+    return (jax.nn.softplus(k * depth) - jax.nn.softplus(k * (depth - 1.0))) / k
 
 
 def point_velocity(
-    cvel: jax.Array, subtree_com: jax.Array, bodies: np.ndarray, root: int, points: jax.Array, xp=jnp
+    cvel: jax.Array, subtree_com: jax.Array, bodies: np.ndarray, root: int, points: jax.Array
 ) -> jax.Array:
-    """World linear velocity [..., n, 3] of points [..., n, 3] fixed to `bodies` [n] (MuJoCo c-frame)."""
-    ang, lin = cvel[..., bodies, :3], cvel[..., bodies, 3:]
-    return lin + _cross(ang, points - subtree_com[..., root, None, :], xp)
+    """World linear velocity [n, 3] of points [n, 3] fixed to `bodies` [n] (MuJoCo c-frame)."""
+    ang, lin = cvel[bodies, :3], cvel[bodies, 3:]
+    return lin + jnp.cross(ang, points - subtree_com[root])
 
 
-def point_jacobians(cdof: jax.Array, subtree_com: jax.Array, chain: np.ndarray, root: int, points, xp=jnp):
-    """Translational Jacobians [..., n, 3, nv] of points [..., n, 3]; chain [n, nv] marks the dofs
-    that move each point's body (its ancestors' dofs)."""
-    offset = points - subtree_com[..., root, None, :]  # [..., n, 3]
-    if xp is np:  # row by row in the [..., n, 3, nv] layout (numpy's cross and swap copy a lot)
-        ang, lin = np.moveaxis(cdof[..., None, :, :3], -1, 0), np.moveaxis(cdof[..., None, :, 3:], -1, 0)
-        o = np.moveaxis(offset[..., :, None, :], -1, 0)  # [3][..., n, 1]
-        nxt = lambda i, j: (i + j) % 3  # noqa: E731
-        rows = [lin[i] + ang[nxt(i, 1)] * o[nxt(i, 2)] - ang[nxt(i, 2)] * o[nxt(i, 1)] for i in range(3)]
-        return np.stack(rows, axis=-2) * chain[:, None, :]
-    jp = cdof[..., None, :, 3:] + _cross(cdof[..., None, :, :3], offset[..., :, None, :], xp)  # [.,n,nv,3]
-    return xp.swapaxes(jp * xp.asarray(chain, cdof.dtype)[:, :, None], -1, -2)
+def point_jacobians(cdof: jax.Array, subtree_com: jax.Array, chain: np.ndarray, root: int, points):
+    """Translational Jacobians [n, 3, nv] of points [n, 3]; chain [n, nv] marks the dofs that
+    move each point's body (its ancestors' dofs)."""
+    offset = points - subtree_com[root]  # [n, 3]
+    jp = cdof[None, :, 3:] + jnp.cross(cdof[None, :, :3], offset[:, None, :])  # [n, nv, 3]
+    return jnp.swapaxes(jp * jnp.asarray(chain, cdof.dtype)[:, :, None], 1, 2)
 
 
-def mud_forces(
-    tp: TerrainParams, model, data, idx, sim_dt: float, link_radius: float, foot_radius: float, M=None, xp=jnp
-):
-    """Mud resistance on the robot as generalized forces `qfrc_applied` [..., nv] [N or N m].
+def mud_forces(tp: TerrainParams, model, data, idx, sim_dt: float, link_radius: float, foot_radius: float):
+    """Mud resistance on the robot as generalized forces `qfrc_applied` [nv] [N or N m].
 
     Per part: a damping tensor D_i = s(y) immersion (B_t t t^T + B_n (n n^T + z z^T)) on the body
     links' belly geoms (t along the link, n across it, z vertical) and s(y) immersion B_foot I on
@@ -270,75 +233,38 @@ def mud_forces(
     depend on the batch size).
     Args:
       tp: this env's terrain.
-      model: mjx.Model (read for the mass matrix when M is None).
-      data: mjx.Data, or any object with its fields (after a step: kinematics and cdof of its
-        positions; geom_xmat [..., ngeom, 3, 3]).
+      model: mjx.Model.
+      data: mjx.Data (after a step: kinematics, cdof and the mass matrix of its positions).
       idx: robot.Indices.
       sim_dt: simulation step h [s].
-      M: the dense mass matrix [..., nv, nv] (default: `mjx.full_m(model, data)`).
-      xp: array namespace (jax.numpy; numpy for the C backend's host loop).
     """
     belly, feet = idx.belly_geoms, idx.foot_geoms
     geoms = np.concatenate([belly, feet])
-    pts = data.geom_xpos[..., geoms, :]
-    nb = len(belly)
-    depth = [immersion(pts[..., :nb, 2], link_radius, xp), immersion(pts[..., nb:, 2], foot_radius, xp)]
-    w = mud_weight(tp, pts[..., 1], xp) * xp.concatenate(depth, axis=-1)
-    if xp is np:
-        return _host_mud_forces(tp, data, M, idx, sim_dt, w)
-    D = _damping_tensors(tp, data.geom_xmat[..., belly, :, :], w, len(feet), xp)
-    J = point_jacobians(data.cdof, data.subtree_com, idx.point_chain, idx.root_body, pts, xp)  # [n, 3, nv]
+    pts = data.geom_xpos[geoms]
+    J = point_jacobians(data.cdof, data.subtree_com, idx.point_chain, idx.root_body, pts)  # [n, 3, nv]
+    # Damping tensors [n, 3, 3].
+    axis = data.geom_xmat[belly][:, :, 2]  # capsule axis = the link's lateral direction (world)
+    lateral = axis.at[:, 2].set(0.0)
+    lateral = lateral / jnp.maximum(jnp.linalg.norm(lateral, axis=-1, keepdims=True), 1e-6)
+    ez = jnp.array([0.0, 0.0, 1.0])
+    along = jnp.cross(ez, lateral)  # the link's long axis in the horizontal plane
+    outer = lambda a: a[:, :, None] * a[:, None, :]  # noqa: E731
+    d_link = tp.mud_drag_tangential * outer(along) + tp.mud_drag_normal * (outer(lateral) + outer(ez[None]))
+    d_foot = jnp.broadcast_to(tp.mud_drag_foot * jnp.eye(3), (len(feet), 3, 3))
+    w = mud_weight(tp, pts[:, 1]) * jnp.concatenate(
+        [immersion(pts[: len(belly), 2], link_radius), immersion(pts[len(belly) :, 2], foot_radius)]
+    )
+    D = w[:, None, None] * jnp.concatenate([d_link, d_foot])
     # Products written as multiply-and-sum, not dot: XLA's CPU dot kernels round differently with
     # the batch size, and a sweep's result must not depend on how it is chunked (tests/test_sweep.py).
-    DJ = xp.sum(D[..., :, :, :, None] * J[..., :, None, :, :], axis=-2)  # [..., n, 3, nv]
-    C = xp.sum(J[..., :, :, :, None] * DJ[..., :, :, None, :], axis=(-4, -3))  # [..., nv, nv] damping
-    if M is None:
-        M = mjx.full_m(model, data)  # [nv, nv]
+    DJ = jnp.sum(D[:, :, :, None] * J[:, None, :, :], axis=2)  # [n, 3, nv]
+    C = jnp.sum(J[:, :, :, None] * DJ[:, :, None, :], axis=(0, 1))  # [nv, nv] joint-space damping
+    M = mjx.full_m(model, data)  # [nv, nv]
     # qvel is current (data.cvel is from the forward pass before the last integration, one step
     # old: a lagged velocity in a stiff damping loop is unstable).
-    Mv = xp.sum(M * data.qvel[..., None, :], axis=-1)
+    Mv = jnp.sum(M * data.qvel[None, :], axis=1)
     z = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(M + sim_dt * C), Mv)
-    return -xp.sum(C * z[..., None, :], axis=-1)
-
-
-def _damping_tensors(tp: TerrainParams, belly_xmat, w, n_feet: int, xp=jnp):
-    """The parts' damping tensors D [..., n, 3, 3] (`mud_forces`) from the belly geoms' frames
-    [..., n_belly, 3, 3] and the parts' mud weights w [..., n] (s(y) x immersion)."""
-    axis = belly_xmat[..., 2]  # capsule axis = the link's lateral direction (world)
-    lateral = xp.where(np.array([True, True, False]), axis, 0.0)
-    lateral = lateral / xp.maximum(xp.linalg.norm(lateral, axis=-1, keepdims=True), 1e-6)
-    ez = xp.asarray(np.array([0.0, 0.0, 1.0], np.float32), lateral.dtype)
-    along = _cross(ez, lateral, xp)  # the link's long axis in the horizontal plane
-    outer = lambda a: a[..., :, None] * a[..., None, :]  # noqa: E731
-    tangential, normal = _per_env(tp.mud_drag_tangential, 3, xp), _per_env(tp.mud_drag_normal, 3, xp)
-    d_link = tangential * outer(along) + normal * (outer(lateral) + outer(ez))
-    eye = xp.asarray(np.eye(3, dtype=np.float32), lateral.dtype)
-    d_foot = xp.broadcast_to(_per_env(tp.mud_drag_foot, 3, xp) * eye, d_link.shape[:-3] + (n_feet, 3, 3))
-    return w[..., None, None] * xp.concatenate([d_link, d_foot], axis=-3)
-
-
-def _host_mud_forces(tp: TerrainParams, data, M, idx, sim_dt: float, w):
-    """`mud_forces` in numpy (the C backend's host loop; data fields [num_envs, ...], w [num_envs,
-    n]): the same law, -C (M + h C)^-1 M qvel with C = sum_i J_i^T D_i J_i, with the products as
-    batched matmuls (numpy rounds each env the same at any batch size) and only for the envs with
-    a part in the mud; elsewhere D = 0, so C = 0 and the force is exactly 0 (the JAX path's -0 x z)."""
-    qvel = data.qvel
-    out = np.zeros_like(qvel)
-    on = np.flatnonzero(np.any(w > 0.0, axis=-1))
-    if on.size == 0:
-        return out
-    belly, geoms = idx.belly_geoms, np.concatenate([idx.belly_geoms, idx.foot_geoms])
-    tp_on = jax.tree.map(lambda x: np.asarray(x)[on], tp)
-    D = _damping_tensors(tp_on, data.geom_xmat[on][:, belly], w[on], len(idx.foot_geoms), np)
-    J = point_jacobians(data.cdof[on], data.subtree_com[on], idx.point_chain, idx.root_body,
-                        data.geom_xpos[on][:, geoms], np)  # [k, n, 3, nv]
-    k, nv = len(on), qvel.shape[-1]
-    DJ = (D @ J).reshape(k, -1, nv)  # [k, 3n, nv]
-    C = np.swapaxes(J.reshape(k, -1, nv), 1, 2) @ DJ  # [k, nv, nv]
-    Mk, v = M[on], qvel[on][..., None]
-    z = np.linalg.solve(Mk + sim_dt * C, Mk @ v)
-    out[on] = -(C @ z)[..., 0]
-    return out
+    return -jnp.sum(C * z[None, :], axis=1)
 
 
 # ----- yielding mud under the feet ---------------------------------------------------------
@@ -348,22 +274,21 @@ of the physics state resets it): each foot's breakdown 1 - structure [4], then h
 support lies below the intact-structure depth [4] (m)."""
 
 
-def foot_support_depth(tp: TerrainParams, userdata: jax.Array, xp=jnp) -> jax.Array:
-    """Depth below the surface [..., 4] (m) at which each foot finds support, from the mud state."""
-    breakdown, excess = userdata[..., :4], userdata[..., 4:8]
-    return _structure_depth(tp, breakdown, xp) + excess
+def foot_support_depth(tp: TerrainParams, userdata: jax.Array) -> jax.Array:
+    """Depth below the surface [4] (m) at which each foot finds support, from the mud state."""
+    breakdown, excess = userdata[:4], userdata[4:8]
+    return _structure_depth(tp, breakdown) + excess
 
 
-def _structure_depth(tp: TerrainParams, breakdown: jax.Array, xp=jnp) -> jax.Array:
-    """Support depth [..., 4] (m) of mud whose structure is 1 - breakdown [..., 4]: from intact to
-    liquid as breakdown^p (p `mud_support_exponent`)."""
-    shape = xp.power(breakdown, _per_env(tp.mud_support_exponent, 1, xp))
-    intact, liquid = _per_env(tp.mud_foot_depth_intact, 1, xp), _per_env(tp.mud_foot_depth_liquid, 1, xp)
-    return intact + (liquid - intact) * shape
+def _structure_depth(tp: TerrainParams, breakdown: jax.Array) -> jax.Array:
+    """Support depth [m] of mud whose structure is 1 - breakdown: from intact to liquid as
+    breakdown^p (p `mud_support_exponent`)."""
+    shape = jnp.power(breakdown, tp.mud_support_exponent)
+    return tp.mud_foot_depth_intact + (tp.mud_foot_depth_liquid - tp.mud_foot_depth_intact) * shape
 
 
-def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float, xp=jnp) -> jax.Array:
-    """The mud state [..., 8] (`MUD_STATE_SIZE`) after one substep of h = sim_dt from `data.userdata`.
+def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float) -> jax.Array:
+    """The mud state [8] (`MUD_STATE_SIZE`) after one substep of h = sim_dt from `data.userdata`.
 
     Thixotropic, yield-stress mud: each foot's structure lambda in [0, 1] heals at rest and breaks
     down while the foot moves through the mud fast,
@@ -384,39 +309,31 @@ def mud_state(tp: TerrainParams, data, idx, sim_dt: float, foot_radius: float, x
 
     Args:
       tp: this env's terrain.
-      data: mjx.Data, or any object with its fields (after a step: kinematics and cdof of its
-        positions; qvel current).
+      data: mjx.Data (after a step: kinematics and cdof of its positions; qvel current).
       idx: robot.Indices.
       sim_dt: simulation step h [s].
       foot_radius: foot sphere radius a [m].
-      xp: array namespace (jax.numpy; numpy for the C backend's host loop).
     """
     feet = idx.foot_geoms
-    pts = data.geom_xpos[..., feet, :]  # [..., 4, 3]
+    pts = data.geom_xpos[feet]  # [4, 3]
     chain = idx.point_chain[len(idx.belly_geoms) :]
-    if xp is np:  # J qvel without J: chain-masked sums of cdof qvel (the same velocity, fewer flops)
-        motion = data.cdof * data.qvel[..., :, None]  # [..., nv, 6]
-        ang, lin = chain @ motion[..., :3], chain @ motion[..., 3:]  # [..., 4, 3]
-        u = lin + _cross(ang, pts - data.subtree_com[..., idx.root_body, None, :], np)
-    else:
-        J = point_jacobians(data.cdof, data.subtree_com, chain, idx.root_body, pts, xp)  # [..., 4, 3, nv]
-        u = xp.sum(J * data.qvel[..., None, None, :], axis=-1)  # [..., 4, 3] foot velocity through the mud
-    speed = xp.sqrt(xp.sum(u * u, axis=-1) + 1e-8)
-    blend = mud_weight(tp, pts[..., 1], xp)
-    w = blend * immersion(pts[..., 2], foot_radius, xp)
-    breakdown, excess = data.userdata[..., :4], data.userdata[..., 4:8]
+    J = point_jacobians(data.cdof, data.subtree_com, chain, idx.root_body, pts)  # [4, 3, nv]
+    u = jnp.sum(J * data.qvel[None, None, :], axis=-1)  # [4, 3] foot velocity through the mud
+    speed = jnp.sqrt(jnp.sum(u * u, axis=-1) + 1e-8)
+    blend = mud_weight(tp, pts[:, 1])
+    w = blend * immersion(pts[:, 2], foot_radius)
+    breakdown, excess = data.userdata[:4], data.userdata[4:8]
     lam = 1.0 - breakdown
-    exponent, critical = _per_env(tp.mud_breakdown_exponent, 1, xp), _per_env(tp.mud_critical_speed, 1, xp)
-    log_rate = xp.clip(exponent * xp.log(speed / critical), -60.0, 30.0)
-    rate = w * xp.exp(log_rate)
+    log_rate = jnp.clip(tp.mud_breakdown_exponent * jnp.log(speed / tp.mud_critical_speed), -60.0, 30.0)
+    rate = w * jnp.exp(log_rate)
     lam_eq = 1.0 / (1.0 + rate)
-    lam_new = lam_eq + (lam - lam_eq) * xp.exp(-(1.0 + rate) * sim_dt / _per_env(tp.mud_heal_time, 1, xp))
+    lam_new = lam_eq + (lam - lam_eq) * jnp.exp(-(1.0 + rate) * sim_dt / tp.mud_heal_time)
     breakdown_new = 1.0 - lam_new
-    old = _structure_depth(tp, breakdown, xp) + excess
-    new = _structure_depth(tp, breakdown_new, xp)
-    foot_bottom = foot_radius - pts[..., 2]  # depth of the foot's lowest point below the surface [m]
+    old = _structure_depth(tp, breakdown) + excess
+    new = _structure_depth(tp, breakdown_new)
+    foot_bottom = foot_radius - pts[:, 2]  # depth of the foot's lowest point below the surface [m]
     # The surface that carries the foot lies at support x s(y) (`contact_properties`): healing may
     # raise it to the foot's lowest point, not above it (in the ground-to-mud transition too).
-    highest = foot_bottom / xp.maximum(blend, 1e-6)
-    support = xp.where(new >= old, new, xp.maximum(new, xp.minimum(old, highest)))
-    return xp.concatenate([breakdown_new, support - new], axis=-1)
+    highest = foot_bottom / jnp.maximum(blend, 1e-6)
+    support = jnp.where(new >= old, new, jnp.maximum(new, jnp.minimum(old, highest)))
+    return jnp.concatenate([breakdown_new, support - new])
