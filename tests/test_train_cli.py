@@ -322,6 +322,36 @@ def test_critic_health_flags_a_mean_q_no_return_of_the_rewards_allows():
     assert training.critic_health(rows[1:], 0.9)["critic_diverging"] is True  # bound 2.0 without row 0
 
 
+def test_critic_health_flags_a_critic_off_its_episodes_returns_by_more_than_they_spread():
+    """The paper's settings on v3 inflated Q to 16 at gamma 0.99 with rewards ~0: inside the reward
+    bound (100 x the largest reward). The second check compares the critic at episode starts with
+    the discounted returns those episodes collected: off by 0.4 where returns so far spread over
+    1.5 is healthy, off by 2 (either sign) is diverging; the spread covers every row so far; no
+    finished episode (NaN) or no update yet flags nothing."""
+    from salamander_mjx import training
+
+    def row(q_start, g_mean, g_lo, g_hi, q_mean=1.0):
+        g = {"discounted_return_mean": g_mean, "discounted_return_min": g_lo, "discounted_return_max": g_hi}
+        return {"reward_max": 2.07, "reward_min": -0.5, "q_mean": q_mean, "q_start_mean": q_start, **g}
+
+    rows = [row(0.5, 0.1, -0.2, 1.3)]  # returns spread over 1.5 (rewards over 2.57: the tolerance)
+    h = training.critic_health(rows, 0.99)
+    assert h["critic_error"] == pytest.approx(0.4) and h["critic_tolerance"] == pytest.approx(2.57)
+    assert h["critic_diverging"] is False and h["q_high"] == pytest.approx(207.0)
+    rows = [row(0.5, 0.1, -0.2, 3.0), row(16.0, -0.14, -0.3, 0.2, q_mean=16.0)]  # the paper's collapse
+    h = training.critic_health(rows, 0.99)
+    assert h["critic_tolerance"] == pytest.approx(3.3) and h["critic_diverging"] is True
+    assert training.critic_health(rows[1:], 0.99)["critic_diverging"] is True
+    rows[-1]["q_start_mean"] = -0.14 - 3.4  # under-estimating by more than the spread
+    assert training.critic_health(rows, 0.99)["critic_diverging"] is True
+    rows[-1]["q_start_mean"] = 3.0  # off by 3.14 < 3.3
+    assert training.critic_health(rows, 0.99)["critic_diverging"] is False
+    rows[-1]["discounted_return_mean"] = float("nan")  # no episode finished in this chunk
+    assert training.critic_health(rows, 0.99)["critic_diverging"] is False
+    rows[-1].update(q_mean=float("nan"), q_start_mean=50.0, discounted_return_mean=0.0)  # no update yet
+    assert training.critic_health(rows, 0.99)["critic_diverging"] is False
+
+
 def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path, cli):
     """experiments.evaluate on a finished run: the same figures as the run's eval.json (in this
     process: the final evaluation's program, as test_evaluate's together-equals-alone test)."""

@@ -38,6 +38,9 @@ class TrainState(NamedTuple):
     updates: jax.Array  # int32 [] gradient updates done
     ep_return: jax.Array  # [num_envs] return of the running episode
     ep_qmax: jax.Array  # [num_envs] max Q(s, a) of the running episode
+    ep_q_start: jax.Array  # [num_envs] Q(s_0, a_0) at the running episode's first step
+    ep_disc_return: jax.Array  # [num_envs] sum_k gamma^k r_k of the running episode so far
+    ep_discount: jax.Array  # [num_envs] gamma^k for the running episode's next reward (1 at its start)
 
 
 def _normalized_scale(spec) -> np.ndarray:
@@ -158,6 +161,9 @@ def make_train(cfg: Config, env) -> TrainFns:
             jnp.int32(0),
             z,
             jnp.full(n, -jnp.inf, jnp.float32),
+            z,
+            z,
+            jnp.ones(n, jnp.float32),
         )
 
     def one_step(ts: TrainState, _):
@@ -178,10 +184,21 @@ def make_train(cfg: Config, env) -> TrainFns:
         q = networks.critic_apply(ts.ddpg.critic, s.obs, a)
         ep_return = ts.ep_return + nxt.reward
         ep_qmax = jnp.maximum(ts.ep_qmax, q)
+        # The critic's estimate at each episode's start against the discounted return the episode
+        # then collected (plus gamma^T Q(s_T, pi(s_T)) where the time limit cut it off, as the TD
+        # target bootstraps there): their gap is the critic's error on the policy's own episodes.
+        ep_q_start = jnp.where(ts.ep_discount >= 1.0, q, ts.ep_q_start)
+        ep_disc_return = ts.ep_disc_return + ts.ep_discount * nxt.reward
+        ep_discount = ts.ep_discount * d.gamma
+        a_end = networks.actor_apply(ts.ddpg.actor, nxt.obs, heads)
+        q_end = networks.critic_apply(ts.ddpg.critic, nxt.obs, a_end)
+        tail = jnp.where(terminated > 0, 0.0, ep_discount * q_end)
         stats = {
             "done": done,
             "return": ep_return,
             "qmax": ep_qmax,
+            "q_start": ep_q_start,
+            "discounted_return": ep_disc_return + tail,
             "reached": nxt.info["reached"] > 0,
             "bad": bad,
             "reward": nxt.reward,
@@ -193,6 +210,8 @@ def make_train(cfg: Config, env) -> TrainFns:
             x = episode_noise(x, k_ep, done)
         ep_return = jnp.where(done, 0.0, ep_return)
         ep_qmax = jnp.where(done, -jnp.inf, ep_qmax)
+        ep_disc_return = jnp.where(done, 0.0, ep_disc_return)
+        ep_discount = jnp.where(done, 1.0, ep_discount)
         env_steps = ts.env_steps + 1
 
         def updates(ddpg):
@@ -228,6 +247,9 @@ def make_train(cfg: Config, env) -> TrainFns:
             ts.updates + jnp.where(ready, d.updates_per_step, 0).astype(jnp.int32),
             ep_return,
             ep_qmax,
+            ep_q_start,
+            ep_disc_return,
+            ep_discount,
         )
         return ts, stats
 
@@ -248,8 +270,8 @@ def shardings(ts: TrainState):
     sh = parallel.env_sharding(devices)
     rep = NamedSharding(sh.mesh, PartitionSpec())
     out = jax.tree.map(lambda _: rep, ts)
-    batched = jax.tree.map(lambda _: sh, (ts.env_state, ts.noise, ts.ep_return, ts.ep_qmax))
-    return out._replace(env_state=batched[0], noise=batched[1], ep_return=batched[2], ep_qmax=batched[3])
+    names = ("env_state", "noise", "ep_return", "ep_qmax", "ep_q_start", "ep_disc_return", "ep_discount")
+    return out._replace(**{k: jax.tree.map(lambda _: sh, getattr(ts, k)) for k in names})
 
 
 def place(ts: TrainState) -> TrainState:
