@@ -5,7 +5,7 @@
 Runs the deterministic actor, the fixed PAPER_GROUND gait, the best fixed switch and the
 pre-trained actor the run started from on the same starts (the run's config and seed;
 `--episodes` overrides train.eval_episodes), as the training's own evaluation did
-(`salamander_mjx.training.reevaluate`). Writes FILE (default RUN_DIR/reeval.json), prints the
+(`salamander_mjx.learners.ddpg.trainer.reevaluate`). Writes FILE (default RUN_DIR/reeval.json), prints the
 success rates with their standard errors and, with the run's own episode count, whether the
 figures equal its eval.json.
 """
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     from salamander_mjx import rundir
 
     try:
-        result = sm.training.reevaluate(args.run, args.episodes)
+        result = sm.trainer.reevaluate(args.run, args.episodes)
     except ValueError as e:  # not a run directory, no checkpoint, a bad config
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -12,7 +12,7 @@ Writes DIR/results.md (default DIR = docs) and its figures and data under DIR/re
   joints.png            Fig. 14 analogue: body joints and cumulative limb angles, fixed vs adapted
   outcomes.png, heldout_<axis>.png, results.json (every figure in the tables), stages/*.json
 --runs DIR holds the training runs (DIR/seed-<s>, default runs/reproduce): finished seeds are reused,
-a stopped one resumed (`training.train_seeds`); a finished run whose config differs from the one
+a stopped one resumed (`trainer.train_seeds`); a finished run whose config differs from the one
 asked for is refused. Every evaluation stage is saved under DIR/results/stages/ as it finishes and
 reused by a re-run with the same inputs, so an interrupted run loses at most the stage in progress.
 --heldout "mud_friction=0.15,0.6;mud_start=1.5,2.5": terrain values the policy was not trained on
@@ -66,10 +66,10 @@ def parse_heldout(spec: str) -> list[tuple[str, float]]:
 
 def check_runs(cfg, runs_dir: pathlib.Path, seeds) -> None:
     """Refuse a finished run whose config differs from `cfg` (other than its seed)."""
-    from salamander_mjx import training
+    from salamander_mjx.learners.ddpg import trainer
 
     for s in seeds:
-        training.check_run(cfg, runs_dir / f"seed-{s}")
+        trainer.check_run(cfg, runs_dir / f"seed-{s}")
 
 
 def _trace_json(tr: dict) -> dict:
@@ -142,7 +142,8 @@ def main(argv=None) -> int:
 
 
 def run(args, cfg, seeds, episodes: int, heldout) -> int:
-    from salamander_mjx import analysis, plots, render, report, rundir, training
+    from salamander_mjx import analysis, plots, render, report, rundir
+    from salamander_mjx.learners.ddpg import trainer
     from salamander_mjx import config as C
 
     t0 = time.perf_counter()
@@ -152,7 +153,7 @@ def run(args, cfg, seeds, episodes: int, heldout) -> int:
     runs_dir = pathlib.Path(args.runs or ("runs/reproduce-quick" if args.quick else "runs/reproduce"))
     check_runs(cfg, runs_dir, seeds)
     t = time.perf_counter()
-    summary = training.train_seeds(cfg, runs_dir, seeds, progress=not args.quick)
+    summary = trainer.train_seeds(cfg, runs_dir, seeds, progress=not args.quick)
     if summary is None:
         print("stopped: the training checkpoint is saved; re-run the same command to resume", file=sys.stderr)
         return 1

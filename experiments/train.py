@@ -7,10 +7,10 @@
 Writes a run directory (salamander_mjx/rundir.py): config.yaml, metrics.jsonl, episodes.json,
 TensorBoard events (tb/), checkpoints/, plots/*.png and eval.json. SIGTERM or Ctrl-C saves a
 checkpoint and exits cleanly; `--resume DIR` continues a run from its latest checkpoint (bitwise
-identical to an uninterrupted run). The loop itself is `salamander_mjx.training.train`.
+identical to an uninterrupted run). The loop itself is `salamander_mjx.learners.ddpg.trainer.train`.
 --seeds trains one run per seed into <out>/seed-<s>/ and writes <out>/summary.json (mean, spread
 and each seed's eval) and summary.png; re-running the same command reuses finished seeds and
-resumes a stopped one (`salamander_mjx.training.train_seeds`).
+resumes a stopped one (`salamander_mjx.learners.ddpg.trainer.train_seeds`).
 --learner NAME trains another registered learner on the config's budget and evaluates it as
 DDPG's runs are (`salamander_mjx.learners.train_and_evaluate`).
 """
@@ -59,15 +59,15 @@ def main(argv=None) -> int:
                 ) from None
             cfg = sm.load_config(args.config, args.overrides)
             out = args.out or f"runs/{pathlib.Path(args.config).stem}-seeds-{time.strftime('%Y%m%d-%H%M%S')}"
-            result = sm.training.train_seeds(cfg, out, seeds, progress=not args.no_progress)
+            result = sm.trainer.train_seeds(cfg, out, seeds, progress=not args.no_progress)
         elif args.resume:
             if args.overrides:
                 raise sm.ConfigError("--resume: overrides are not allowed (the run's config.yaml is used)")
-            result = sm.training.train(None, args.resume, resume=True, progress=not args.no_progress)
+            result = sm.trainer.train(None, args.resume, resume=True, progress=not args.no_progress)
         else:
             cfg = sm.load_config(args.config, args.overrides)
             out = args.out or f"runs/{pathlib.Path(args.config).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
-            result = sm.training.train(cfg, out, progress=not args.no_progress)
+            result = sm.trainer.train(cfg, out, progress=not args.no_progress)
     except ValueError as e:  # ConfigError, an incompatible or corrupt checkpoint, bad sizes
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -4,7 +4,7 @@ Public API (used by notebooks, experiments and tests):
   load_config, Config, make_env, SalamanderEnv   configuration and the Brax env
   policy (Policy, load, fixed, by_terrain, actor) what drives the CPG in a rollout
   open_loop, sweep, evaluate                      batched rollouts of one rollout engine (`rollout`)
-  training.train                                  a whole training run into a run directory
+  trainer.train (DDPG), training                  a whole training run into a run directory; what runs share
   learners (make, names, train_and_evaluate)      every learner behind one interface, by name
   cpg (PARAM_NAMES, PAPER_GROUND, PAPER_MUD, to_action, from_action, simulate), terrain
 """
@@ -22,6 +22,7 @@ from salamander_mjx.rollout import open_loop  # noqa: E402
 from salamander_mjx.sweeps import sweep  # noqa: E402
 from salamander_mjx import training  # noqa: E402  (after the modules it imports lazily)
 from salamander_mjx import learners  # noqa: E402
+from salamander_mjx.learners.ddpg import trainer  # noqa: E402
 
 __all__ = [
     "Config",
@@ -38,6 +39,7 @@ __all__ = [
     "policy",
     "sweep",
     "terrain",
+    "trainer",
     "training",
 ]
 

@@ -11,7 +11,7 @@ which is what smooths the chaotic contact rollout, docs/gradients.md), on a cour
 ~0.29 m ahead of the girdle midpoint at y = 0), with PAPER_GROUND on firm ground and the candidate gait in mud
 (switched on the observed terrain, as `policy.by_terrain`). The candidate is parameterised as
 action = tanh(z) (the env's normalized action in [-1, 1]), z starting at PAPER_GROUND's action, and
-z follows our own Adam (`ddpg.optim`). The physics must be in the differentiable mode
+z follows our own Adam (`optim`). The physics must be in the differentiable mode
 (`gradients.require_differentiable`: sim.iterations=1, sim.cone=pyramidal); each control step is
 rematerialised in the backward pass (`jax.checkpoint`) so memory grows with the control steps, not
 the substeps. A step whose gradient is not finite is skipped and counted.
@@ -29,7 +29,7 @@ import numpy as np
 from salamander_mjx import cpg, gradients, terrain
 from salamander_mjx import env as env_lib
 from salamander_mjx.config import Config
-from salamander_mjx.ddpg import optim
+from salamander_mjx import optim
 
 
 @dataclasses.dataclass(frozen=True)

@@ -6,7 +6,7 @@ trace(cfg, controller, ...)  one recorded rollout: joints, link positions, CPG p
 servo_load(cfg, ctrls, ...)  in mud: speed, servo torque and how often it sits at its limit
 perturbation_growth(cfg, ...) how fast a tiny change of the start pose grows under a fixed gait
 load_run(run_dir)            a training run's config, metrics, episodes, eval (`rundir.load_run`)
-train_run(out, ...)          train a preset (e.g. smoke) into `out` in this process (`training.train_run`)
+train_run(out, ...)          train a preset (e.g. smoke) into `out` in this process (DDPG through `learners`)
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from salamander_mjx import constants, cpg, rollout, rundir, servo, terrain, training
+from salamander_mjx import constants, cpg, rollout, rundir, servo, terrain
 from salamander_mjx import env as env_lib
 from salamander_mjx import policy as policy_lib
 from salamander_mjx.config import CPGConfig, Config
@@ -228,7 +228,21 @@ def servo_load(
 
 
 load_run = rundir.load_run
-train_run = training.train_run
+
+
+def train_run(out, config: str = "smoke", overrides=(), progress: bool = False):
+    """Train DDPG on `config` (a preset name) into `out` in this process and return the run
+    directory; a finished run already there (eval.json) is returned as is, a stopped one is
+    resumed (`learners.make("ddpg", cfg).train`). For notebooks:
+    `analysis.train_run("../runs/notebook_smoke")` from notebooks/ lands in the repository's runs/."""
+    import pathlib
+
+    from salamander_mjx import config as C
+    from salamander_mjx import learners
+
+    cfg = C.load_config(config, list(overrides))
+    learners.make("ddpg", cfg).train(cfg.seed, out, progress=progress, log=lambda *_: None)
+    return pathlib.Path(out)
 
 
 def perturbation_growth(

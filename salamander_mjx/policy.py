@@ -7,7 +7,7 @@
     policy.fixed(params)                 any physical CPG parameter vector [26]
     policy.by_terrain(ground, mud)       two of them, switched on the observed terrain kind
                                          (`more=` gaits for the env's later kinds)
-    policy.actor(weights)                actor MLP weights (list of {"w", "b"}, `ddpg.networks`)
+    policy.actor(weights)                actor MLP weights (list of {"w", "b"}, `mlp.squashed_apply`)
     policy.function(apply, params)       any other network: action = apply(params, obs) (Brax agents)
     policy.act(p, obs)                   action [.., 26] in [-1, 1], inside jitted code
 
@@ -28,7 +28,7 @@ import numpy as np
 from flax import struct
 
 from salamander_mjx import cpg, env as env_lib
-from salamander_mjx.ddpg import networks
+from salamander_mjx import mlp
 
 NAMED = ("paper_ground", "paper_mud", "paper_switch", "best_switch")
 
@@ -156,7 +156,7 @@ def _act_one(p: Policy, obs: jax.Array) -> jax.Array:
             out = jnp.where(env_lib.on_terrain(obs, slot)[..., None], p.params[slot], out)
         return jnp.broadcast_to(out, obs.shape[:-1] + (cpg.N_PARAMS,))
     if p.kind == "actor":
-        return networks.actor_apply(p.params, obs, env_lib.ACTION_SPEC.tanh_heads)
+        return mlp.squashed_apply(p.params, obs, env_lib.ACTION_SPEC.tanh_heads)
     if p.kind == "function":
         return p.apply(p.params, obs)
     raise ValueError(f"policy: kind={p.kind!r}: allowed: fixed, by_terrain, actor, function")

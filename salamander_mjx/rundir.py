@@ -3,7 +3,7 @@
     runs/<name>/
       config.yaml          the resolved config (every field)
       pretrain_loss.json   supervised pre-training MSE per epoch
-      metrics.jsonl        one row per training chunk (`training.summarize`)
+      metrics.jsonl        one row per training chunk (`learners.ddpg.trainer.summarize`)
       episodes.json        every finished training episode: chunk, return, qmax, reached, progress
       startup.json         seconds from the call to a compiled chunk, and its phases
       eval.json            the final evaluation (`training.eval_report`)

@@ -131,7 +131,7 @@ def test_the_trainer_runs_unchanged_with_the_c_backend(tmp_path):
     backend's batched step (the tests above)."""
     import json
 
-    res = sm.training.train(sm.load_config("smoke", ["sim.backend=c"]), tmp_path / "run", progress=False,
+    res = sm.trainer.train(sm.load_config("smoke", ["sim.backend=c"]), tmp_path / "run", progress=False,
                             log=lambda *a: None)
     assert res is not None and 0.0 <= res["success_rate"] <= 1.0
     rows = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]

@@ -4,7 +4,7 @@ driven to the origin (double integrator, quadratic cost), 64 parallel envs, well
 import jax
 import jax.numpy as jnp
 
-from salamander_mjx.ddpg import learner, networks, noise, replay
+from salamander_mjx.learners.ddpg import learner, networks, noise, replay
 
 DT, N_ENVS, HORIZON = 0.1, 64, 40
 HEADS = (True,)  # one tanh output head

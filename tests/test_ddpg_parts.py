@@ -8,7 +8,8 @@ import numpy as np
 import optax  # test-only reference
 import pytest
 
-from salamander_mjx.ddpg import learner, losses, networks, noise, optim, replay
+from salamander_mjx import optim
+from salamander_mjx.learners.ddpg import learner, losses, networks, noise, replay
 from salamander_mjx.env import ACTION_SPEC
 
 H = ACTION_SPEC.tanh_heads  # the actor's output heads (static)
@@ -235,7 +236,7 @@ def test_anchor_on_the_drive_in_mud_only_where_pretraining_taught_it():
     weights are the same on both; the loss is the per-state weighted sum. Equal factors give no
     untaught weight at all (course v2's learner), and so does no anchor (the paper's)."""
     import salamander_mjx as sm
-    from salamander_mjx.ddpg import train as ddpg_train
+    from salamander_mjx.learners.ddpg import train as ddpg_train
     from salamander_mjx.env import SalamanderEnv, make_observation
 
     drive = ACTION_SPEC.exploration
@@ -277,7 +278,7 @@ def test_anchor_weight_per_dimension_frees_the_drive_only():
     elsewhere; with it the anchor's gradient on the drive output is 0 and the loss is the weighted
     sum over the other outputs."""
     import salamander_mjx as sm
-    from salamander_mjx.ddpg import train as ddpg_train
+    from salamander_mjx.learners.ddpg import train as ddpg_train
 
     cfg = sm.load_config("default", ["ddpg.anchor_weight=0.5", "ddpg.anchor_drive_factor=0"])
     w = np.asarray(ddpg_train.hyperparams(cfg, ACTION_SPEC).anchor_weight)

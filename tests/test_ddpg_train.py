@@ -11,7 +11,7 @@ def test_episode_drive_offsets_are_drawn_at_start_and_redrawn_at_each_reset():
     import jax
 
     import salamander_mjx as sm
-    from salamander_mjx.ddpg import train as T
+    from salamander_mjx.learners.ddpg import train as T
 
     drive = sm.env.ACTION_SPEC.exploration
     scale = 2.0 / (sm.env.ACTION_SPEC.high[drive] - sm.env.ACTION_SPEC.low[drive])
@@ -45,7 +45,7 @@ def test_episode_start_q_and_discounted_return_are_what_the_episode_collected():
     import jax.numpy as jnp
 
     import salamander_mjx as sm
-    from salamander_mjx.ddpg import train as T
+    from salamander_mjx.learners.ddpg import train as T
 
     cfg = sm.load_config("smoke", ["train.num_envs=8", "ddpg.updates_per_step=0"])
     fns = T.make_train(cfg, sm.make_env(cfg))

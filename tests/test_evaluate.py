@@ -7,7 +7,7 @@ import pytest
 
 import salamander_mjx as sm
 from salamander_mjx import cpg, policy, rollout
-from salamander_mjx.ddpg import networks
+from salamander_mjx.learners.ddpg import networks
 
 
 def _cfg():

@@ -9,7 +9,7 @@ import pytest
 
 import salamander_mjx as sm
 from salamander_mjx import cpg
-from salamander_mjx.ddpg import networks
+from salamander_mjx.learners.ddpg import networks
 
 DUR = 0.4  # [s] 20 control steps of the small config
 

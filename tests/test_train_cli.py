@@ -200,7 +200,7 @@ def test_chunk_compiles_once_across_calls():
     import jax
 
     import salamander_mjx as sm
-    from salamander_mjx.ddpg import train as T
+    from salamander_mjx.learners.ddpg import train as T
 
     cfg = sm.load_config("smoke")
     fns = T.make_train(cfg, sm.make_env(cfg))
@@ -307,19 +307,19 @@ def test_critic_health_flags_a_mean_q_no_return_of_the_rewards_allows():
     """With rewards in [-0.1, 0.3] m/s so far and gamma 0.9, a discounted return lies in [-1, 3]:
     mean Q 2.5 is healthy, 8.5 (issue 31's collapse) and -1.5 are diverging; the bound covers every
     row so far, not only the current chunk; before any update (NaN Q) nothing is flagged."""
-    from salamander_mjx import training
+    from salamander_mjx.learners.ddpg import trainer
 
     rows = [{"reward_max": 0.3, "reward_min": -0.1, "q_mean": float("nan")}]
-    assert training.critic_health(rows, 0.9)["critic_diverging"] is False
+    assert trainer.critic_health(rows, 0.9)["critic_diverging"] is False
     rows.append({"reward_max": 0.2, "reward_min": 0.0, "q_mean": 2.5})
-    h = training.critic_health(rows, 0.9)
+    h = trainer.critic_health(rows, 0.9)
     assert h["q_high"] == pytest.approx(3.0) and h["q_low"] == pytest.approx(-1.0)
     assert h["critic_diverging"] is False
     for q in (8.5, -1.5):
         rows[-1]["q_mean"] = q
-        assert training.critic_health(rows, 0.9)["critic_diverging"] is True
+        assert trainer.critic_health(rows, 0.9)["critic_diverging"] is True
     rows[-1]["q_mean"] = 2.9
-    assert training.critic_health(rows[1:], 0.9)["critic_diverging"] is True  # bound 2.0 without row 0
+    assert trainer.critic_health(rows[1:], 0.9)["critic_diverging"] is True  # bound 2.0 without row 0
 
 
 def test_critic_health_flags_a_critic_off_its_episodes_returns_by_more_than_they_spread():
@@ -328,28 +328,28 @@ def test_critic_health_flags_a_critic_off_its_episodes_returns_by_more_than_they
     the discounted returns those episodes collected: off by 0.4 where returns so far spread over
     1.5 is healthy, off by 2 (either sign) is diverging; the spread covers every row so far; no
     finished episode (NaN) or no update yet flags nothing."""
-    from salamander_mjx import training
+    from salamander_mjx.learners.ddpg import trainer
 
     def row(q_start, g_mean, g_lo, g_hi, q_mean=1.0):
         g = {"discounted_return_mean": g_mean, "discounted_return_min": g_lo, "discounted_return_max": g_hi}
         return {"reward_max": 2.07, "reward_min": -0.5, "q_mean": q_mean, "q_start_mean": q_start, **g}
 
     rows = [row(0.5, 0.1, -0.2, 1.3)]  # returns spread over 1.5 (rewards over 2.57: the tolerance)
-    h = training.critic_health(rows, 0.99)
+    h = trainer.critic_health(rows, 0.99)
     assert h["critic_error"] == pytest.approx(0.4) and h["critic_tolerance"] == pytest.approx(2.57)
     assert h["critic_diverging"] is False and h["q_high"] == pytest.approx(207.0)
     rows = [row(0.5, 0.1, -0.2, 3.0), row(16.0, -0.14, -0.3, 0.2, q_mean=16.0)]  # the paper's collapse
-    h = training.critic_health(rows, 0.99)
+    h = trainer.critic_health(rows, 0.99)
     assert h["critic_tolerance"] == pytest.approx(3.3) and h["critic_diverging"] is True
-    assert training.critic_health(rows[1:], 0.99)["critic_diverging"] is True
+    assert trainer.critic_health(rows[1:], 0.99)["critic_diverging"] is True
     rows[-1]["q_start_mean"] = -0.14 - 3.4  # under-estimating by more than the spread
-    assert training.critic_health(rows, 0.99)["critic_diverging"] is True
+    assert trainer.critic_health(rows, 0.99)["critic_diverging"] is True
     rows[-1]["q_start_mean"] = 3.0  # off by 3.14 < 3.3
-    assert training.critic_health(rows, 0.99)["critic_diverging"] is False
+    assert trainer.critic_health(rows, 0.99)["critic_diverging"] is False
     rows[-1]["discounted_return_mean"] = float("nan")  # no episode finished in this chunk
-    assert training.critic_health(rows, 0.99)["critic_diverging"] is False
+    assert trainer.critic_health(rows, 0.99)["critic_diverging"] is False
     rows[-1].update(q_mean=float("nan"), q_start_mean=50.0, discounted_return_mean=0.0)  # no update yet
-    assert training.critic_health(rows, 0.99)["critic_diverging"] is False
+    assert trainer.critic_health(rows, 0.99)["critic_diverging"] is False
 
 
 def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path, cli):

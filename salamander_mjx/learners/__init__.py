@@ -7,7 +7,7 @@
 
 `experiments.compare` loops over `names()` and `experiments.train --learner NAME` trains any of
 them. A new learner is one module with a `Learner` subclass and one line in `_BUILTIN` (or a
-`register` call): nothing else changes. Built in: ddpg (ours, `salamander_mjx.ddpg` and the
+`register` call): nothing else changes. Built in: ddpg (ours, `learners.ddpg` and the
 trainer `training`), sac and ppo (Brax's own trainers, `brax_agents`), gradient (Adam through
 MJX, `adaptation`), drive_search (a baseline: random search over the mud drive, `drive_search`).
 
@@ -96,7 +96,7 @@ def _kw(d: dict) -> str:
 
 
 _BUILTIN = {
-    "ddpg": "salamander_mjx.learners.ddpg:DDPG",
+    "ddpg": "salamander_mjx.learners.ddpg.agent:DDPG",
     "sac": "salamander_mjx.learners.brax:SAC",
     "ppo": "salamander_mjx.learners.brax:PPO",
     "gradient": "salamander_mjx.learners.gradient:Gradient",
@@ -139,7 +139,7 @@ def run_dir(runs: pathlib.Path, name: str, seed: int) -> pathlib.Path:
 
 def train_and_evaluate(name: str, cfg: Config, out, progress: bool = True, log=print) -> dict | None:
     """`experiments.train --learner NAME` for a learner other than ddpg (whose trainer,
-    `training.train`, writes its own run directory): train seed cfg.seed into `out` (a finished
+    `learners.ddpg.trainer.train`, writes its own run directory): train seed cfg.seed into `out` (a finished
     run is reused), then evaluate as DDPG's runs are (`training.final_evaluation`: its final policy,
     PAPER_GROUND and the best fixed switch on the same `train.eval_episodes` starts), its learning
     curve's points on `train.curve_episodes` of those starts; writes config.yaml, eval.json (as

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from salamander_mjx.ddpg import networks
-from salamander_mjx.ddpg.replay import Transition
+from salamander_mjx.learners.ddpg import networks
+from salamander_mjx.learners.ddpg.replay import Transition
 
 
 def td_target(batch: Transition, target_actor, target_critic, gamma, heads) -> jnp.ndarray:

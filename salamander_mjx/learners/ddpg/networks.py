@@ -13,48 +13,18 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
+
+from salamander_mjx.mlp import mlp_apply, mlp_init
+from salamander_mjx.mlp import squashed_apply as actor_apply
+
+__all__ = ["HIDDEN", "actor_apply", "actor_init", "critic_apply", "critic_init", "critic_values", "mlp_apply",
+           "mlp_init", "num_critics"]
 
 HIDDEN = (500, 300)
 
 
-def mlp_init(key: jax.Array, sizes, final_scale: float = 3e-3) -> list:
-    """Fan-in uniform init (DDPG paper); the last layer U(-final_scale, final_scale)."""
-    params = []
-    keys = jax.random.split(key, len(sizes) - 1)
-    for i, (k, n_in, n_out) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
-        kw, kb = jax.random.split(k)
-        lim = final_scale if i == len(sizes) - 2 else 1.0 / np.sqrt(n_in)
-        params.append(
-            {
-                "w": jax.random.uniform(kw, (n_in, n_out), jnp.float32, -lim, lim),
-                "b": jax.random.uniform(kb, (n_out,), jnp.float32, -lim, lim),
-            }
-        )
-    return params
-
-
-def mlp_apply(params: list, x: jax.Array) -> jax.Array:
-    """ReLU hidden layers, linear output."""
-    for layer in params[:-1]:
-        x = jax.nn.relu(x @ layer["w"] + layer["b"])
-    return x @ params[-1]["w"] + params[-1]["b"]
-
-
 def actor_init(key: jax.Array, obs_size: int, action_size: int, hidden=HIDDEN) -> list:
     return mlp_init(key, (obs_size, *hidden, action_size))
-
-
-def actor_apply(params: list, obs: jax.Array, tanh_heads) -> jax.Array:
-    """Deterministic policy mu(s): [.., obs] -> [.., act] in (-1, 1); tanh_heads [act] bool
-    (static) selects tanh output heads, the others are sigmoid heads mapped by 2 s - 1. obs must
-    have the actor's input size (ValueError otherwise: no silent prefix)."""
-    n_in = params[0]["w"].shape[-2]
-    if obs.shape[-1] != n_in:
-        raise ValueError(f"actor_apply: observation of size {obs.shape[-1]}; the actor takes {n_in}")
-    z = mlp_apply(params, obs)
-    heads = jnp.asarray(np.asarray(tanh_heads, bool))
-    return jnp.where(heads, jnp.tanh(z), 2.0 * jax.nn.sigmoid(z) - 1.0)
 
 
 def critic_init(key: jax.Array, obs_size: int, action_size: int, hidden=HIDDEN, n_critics: int = 1) -> list:

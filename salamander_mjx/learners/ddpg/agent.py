@@ -1,5 +1,5 @@
-"""DDPG (ours) as a `Learner`: supervised pre-training, then DDPG (`salamander_mjx.ddpg`), in the
-trainer's outer loop (`training.train`: run directory, progress bar, learning curve, checkpoints,
+"""DDPG (ours) as a `Learner`: supervised pre-training, then DDPG (`learners.ddpg`), in the
+trainer's outer loop (`learners.ddpg.trainer.train`: run directory, progress bar, learning curve, checkpoints,
 resume, final evaluation)."""
 
 from __future__ import annotations
@@ -9,8 +9,9 @@ import pathlib
 import numpy as np
 
 from salamander_mjx import config as C
-from salamander_mjx import policy, rundir, training
+from salamander_mjx import policy, rundir
 from salamander_mjx.learners import Learner, Point
+from salamander_mjx.learners.ddpg import trainer
 
 
 class DDPG(Learner):
@@ -31,11 +32,11 @@ class DDPG(Learner):
         )
 
     def check(self, seed: int, out) -> None:
-        training.check_run(self.cfg, out)
+        trainer.check_run(self.cfg, out)
 
     def train(self, seed: int, out, progress: bool = False, log=print) -> bool:
         cfg = C.from_dict({**C.to_dict(self.cfg), "seed": int(seed)})
-        return training.train_seed(cfg, out, progress=progress, log=log) is not None
+        return trainer.train_seed(cfg, out, progress=progress, log=log) is not None
 
     def points(self, out) -> list[Point]:
         """Its in-run learning curve (success of `train.curve_episodes` fixed starts, metrics.jsonl;

@@ -23,7 +23,8 @@ from jax.sharding import NamedSharding, PartitionSpec
 
 from salamander_mjx import parallel
 from salamander_mjx.config import Config
-from salamander_mjx.ddpg import learner, networks, noise, optim, replay
+from salamander_mjx import optim
+from salamander_mjx.learners.ddpg import learner, networks, noise, replay
 
 
 class TrainState(NamedTuple):

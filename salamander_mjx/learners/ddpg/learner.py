@@ -7,8 +7,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from salamander_mjx.ddpg import losses, networks, optim
-from salamander_mjx.ddpg.replay import Transition
+from salamander_mjx import optim
+from salamander_mjx.learners.ddpg import losses, networks
+from salamander_mjx.learners.ddpg.replay import Transition
 
 
 class DDPGState(NamedTuple):
@@ -23,7 +24,7 @@ class DDPGState(NamedTuple):
 
 class Hyperparams(NamedTuple):
     """Dynamic (traced) hyper-parameters: can be vmapped over for sweeps. No defaults: the values
-    come from `DDPGConfig` (`ddpg.train.hyperparams`), the one place they are set."""
+    come from `DDPGConfig` (`learners.ddpg.train.hyperparams`), the one place they are set."""
 
     actor_lr: float
     critic_lr: float
