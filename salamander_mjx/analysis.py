@@ -142,6 +142,20 @@ class _ServoRecord(NamedTuple):
         )
 
 
+def _at_torque_limit(cfg: Config, force, speed):
+    """[.., joints] bool: |torque| >= 98 % of the group's limit (robot.body_torque for the body
+    joints, robot.limb_torque for the limbs), or of what the torque-speed envelope (`servo`)
+    leaves at the joint's speed where the servo drives the way it turns."""
+    n_body = constants.N_BODY_JOINTS
+    r = cfg.robot
+    limit = np.array([r.body_torque] * n_body + [r.limb_torque] * (force.shape[-1] - n_body))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if r.servo_no_load_speed > 0:  # where the joint turns the way the torque acts: the envelope
+            available = servo.available_torque(speed, limit, r.servo_rated_speed, r.servo_no_load_speed)
+            limit = np.where(force * speed > 0, np.asarray(available), limit)
+        return np.abs(force) >= 0.98 * limit
+
+
 def servo_load(
     cfg: Config, controllers, duration_s: float, *, settle_s: float = 10.0, keys=None, **terrain_values
 ):
@@ -194,17 +208,9 @@ def servo_load(
     force, speed, dy, z, mud, structure_sum, feet_in = res.records  # [T, k n, ...]
     mask = mud.astype(bool) & (np.arange(n_steps) >= first)[:, None]
     count = mask.sum(axis=0)
+    n_body = constants.N_BODY_JOINTS
+    at_limit = _at_torque_limit(cfg, force, speed)
     with np.errstate(invalid="ignore", divide="ignore"):
-        n_body = constants.N_BODY_JOINTS
-        limit = np.array(
-            [cfg.robot.body_torque] * n_body + [cfg.robot.limb_torque] * (force.shape[-1] - n_body)
-        )
-        r = cfg.robot
-        if r.servo_no_load_speed > 0:  # where the joint turns the way the torque acts: the envelope
-            available = servo.available_torque(speed, limit, r.servo_rated_speed, r.servo_no_load_speed)
-            available = np.asarray(available)
-            limit = np.where(force * speed > 0, available, limit)
-        at_limit = np.abs(force) >= 0.98 * limit
 
         def mean(x):  # [T, N] -> [N], over the sampled steps
             return np.where(count > 0, (x * mask).sum(axis=0) / count, np.nan)

@@ -26,6 +26,16 @@ def standing_height(cfg: Config) -> float:
     return cfg.robot.limb_length + C.FOOT_RADIUS
 
 
+def _servos_xml(joints, kp: float, kv: float, torque: float) -> str:
+    """The PD position servos of `joints` (gains kp [N m/rad], kv [N m s/rad], |torque| <= torque
+    [N m]) as MJCF actuator lines."""
+    return "".join(
+        f'\n    <position name="{n}_servo" joint="{n}" kp="{kp}" kv="{kv}" '
+        f'forcelimited="true" forcerange="{-torque} {torque}" ctrllimited="false"/>'
+        for n in joints
+    )
+
+
 def mjcf(cfg: Config) -> str:
     """MJCF text of the robot and the floor for configuration `cfg`."""
     r, s = cfg.robot, cfg.sim
@@ -68,16 +78,8 @@ def mjcf(cfg: Config) -> str:
             mass="{0.2 * r.link_mass:.5f}" class="contact"/>{limbs}{inner}
     </body>"""
 
-    act_body = "".join(
-        f'\n    <position name="{n}_servo" joint="{n}" kp="{r.body_kp}" kv="{r.body_kv}" '
-        f'forcelimited="true" forcerange="{-r.body_torque} {r.body_torque}" ctrllimited="false"/>'
-        for n in C.BODY_JOINT_NAMES
-    )
-    act_limb = "".join(
-        f'\n    <position name="{n}_servo" joint="{n}" kp="{r.limb_kp}" kv="{r.limb_kv}" '
-        f'forcelimited="true" forcerange="{-r.limb_torque} {r.limb_torque}" ctrllimited="false"/>'
-        for n in C.LIMB_JOINT_NAMES
-    )
+    act_body = _servos_xml(C.BODY_JOINT_NAMES, r.body_kp, r.body_kv, r.body_torque)
+    act_limb = _servos_xml(C.LIMB_JOINT_NAMES, r.limb_kp, r.limb_kv, r.limb_torque)
 
     return f"""<mujoco model="salamander">
   <compiler angle="radian" autolimits="true"/>

@@ -125,6 +125,77 @@ class TrainFns(NamedTuple):
     env: object
 
 
+class _Episodes(NamedTuple):
+    """The running episodes' accounting ([num_envs] each; TrainState's ep_* fields)."""
+
+    ret: jax.Array
+    qmax: jax.Array
+    q_start: jax.Array
+    disc_return: jax.Array
+    discount: jax.Array
+
+
+def _episode_step(ts: TrainState, q, q_end, reward, terminated, gamma: float):
+    """The running episodes after one step: return, max Q, and the critic's estimate at each
+    episode's start against the discounted return the episode then collected (plus
+    gamma^T Q(s_T, pi(s_T)) where the time limit cut it off, as the TD target bootstraps there):
+    their gap is the critic's error on the policy's own episodes. Returns (episodes, the
+    discounted return with that tail [num_envs])."""
+    ep = _Episodes(
+        ts.ep_return + reward,
+        jnp.maximum(ts.ep_qmax, q),
+        jnp.where(ts.ep_discount >= 1.0, q, ts.ep_q_start),
+        ts.ep_disc_return + ts.ep_discount * reward,
+        ts.ep_discount * gamma,
+    )
+    tail = jnp.where(terminated > 0, 0.0, ep.discount * q_end)
+    return ep, ep.disc_return + tail
+
+
+def _episode_reset(ep: _Episodes, done) -> _Episodes:
+    """Where an episode ended ([num_envs] bool), the next one starts from zero."""
+    return _Episodes(
+        jnp.where(done, 0.0, ep.ret),
+        jnp.where(done, -jnp.inf, ep.qmax),
+        ep.q_start,
+        jnp.where(done, 0.0, ep.disc_return),
+        jnp.where(done, 1.0, ep.discount),
+    )
+
+
+def _make_updates(d, hp: learner.Hyperparams, heads, env, devices):
+    """(ddpg, replay, key, updates done so far, ready) -> (ddpg, metrics): `d.updates_per_step`
+    gradient updates on minibatches of the replay where `ready`, none (zero metrics) otherwise."""
+
+    def updates(ddpg, buf, key, n_done0):
+        def body(carry, k):
+            ddpg, n_done = carry
+            batch = parallel.shard_batch(replay.replay_sample(buf, k, d.batch_size), devices)
+            train_actor = learner.actor_trains(n_done, d.critic_warmup_updates)
+            taught = None if hp.anchor_weight_untaught is None else env.pretrain_coverage(batch.obs)
+            ddpg, m = learner.update(ddpg, batch, hp, heads, train_actor=train_actor, taught=taught)
+            return (ddpg, n_done + 1), m
+
+        (ddpg, _), m = jax.lax.scan(body, (ddpg, n_done0), jax.random.split(key, d.updates_per_step))
+        return ddpg, m
+
+    def no_updates(ddpg, buf, key, n_done0):  # noqa: ARG001
+        z = jnp.zeros(d.updates_per_step, jnp.float32)
+        return ddpg, {"critic_loss": z, "actor_loss": z, "q_mean": z, "q_max": z, "actor_trained": z}
+
+    def run(ddpg, buf, key, n_done0, ready):
+        ddpg, m = jax.lax.cond(
+            ready, lambda x: updates(x, buf, key, n_done0), lambda x: no_updates(x, buf, key, n_done0), ddpg
+        )
+        trained = m.pop("actor_trained")
+        stats = {k: jnp.mean(v) for k, v in m.items()}
+        # The actor loss averaged over the updates that trained the actor (nan if none did).
+        stats["actor_loss"] = jnp.sum(m["actor_loss"] * trained) / jnp.sum(trained)
+        return ddpg, stats
+
+    return run
+
+
 def make_train(cfg: Config, env) -> TrainFns:
     """Pure training functions for `cfg` on `env` (see module docstring)."""
     n, d, t = cfg.train.num_envs, cfg.ddpg, cfg.train
@@ -136,6 +207,7 @@ def make_train(cfg: Config, env) -> TrainFns:
     v_reset_done = jax.vmap(env.reset_done)
     i_explore = env.action_spec.exploration
     episode_sd = d.noise_episode_sd * float(_normalized_scale(env.action_spec)[i_explore])
+    gradient_updates = _make_updates(d, hp, heads, env, devices)
 
     def episode_noise(x: jax.Array, key: jax.Array, new_episode: jax.Array) -> jax.Array:
         """Redraw the explored action's OU state, mu + N(0, noise_episode_sd), where an episode
@@ -152,20 +224,8 @@ def make_train(cfg: Config, env) -> TrainFns:
         x0 = jnp.broadcast_to(mu, (n, env.action_size)).astype(jnp.float32)
         if d.noise_episode_sd > 0:
             x0 = episode_noise(x0, jax.random.fold_in(k_run, 1), jnp.ones(n, bool))
-        return TrainState(
-            ddpg,
-            buf,
-            env_state,
-            x0,
-            k_run,
-            jnp.int32(0),
-            jnp.int32(0),
-            z,
-            jnp.full(n, -jnp.inf, jnp.float32),
-            z,
-            z,
-            jnp.ones(n, jnp.float32),
-        )
+        ep = _Episodes(z, jnp.full(n, -jnp.inf, jnp.float32), z, z, jnp.ones(n, jnp.float32))
+        return TrainState(ddpg, buf, env_state, x0, k_run, jnp.int32(0), jnp.int32(0), *ep)
 
     def one_step(ts: TrainState, _):
         key, k_noise, k_upd = jax.random.split(ts.key, 3)
@@ -183,23 +243,15 @@ def make_train(cfg: Config, env) -> TrainFns:
             ts.replay, replay.Transition(s.obs, a, nxt.reward, nxt.obs, terminated), valid=~bad
         )
         q = networks.critic_apply(ts.ddpg.critic, s.obs, a)
-        ep_return = ts.ep_return + nxt.reward
-        ep_qmax = jnp.maximum(ts.ep_qmax, q)
-        # The critic's estimate at each episode's start against the discounted return the episode
-        # then collected (plus gamma^T Q(s_T, pi(s_T)) where the time limit cut it off, as the TD
-        # target bootstraps there): their gap is the critic's error on the policy's own episodes.
-        ep_q_start = jnp.where(ts.ep_discount >= 1.0, q, ts.ep_q_start)
-        ep_disc_return = ts.ep_disc_return + ts.ep_discount * nxt.reward
-        ep_discount = ts.ep_discount * d.gamma
         a_end = networks.actor_apply(ts.ddpg.actor, nxt.obs, heads)
         q_end = networks.critic_apply(ts.ddpg.critic, nxt.obs, a_end)
-        tail = jnp.where(terminated > 0, 0.0, ep_discount * q_end)
+        ep, disc_return = _episode_step(ts, q, q_end, nxt.reward, terminated, d.gamma)
         stats = {
             "done": done,
-            "return": ep_return,
-            "qmax": ep_qmax,
-            "q_start": ep_q_start,
-            "discounted_return": ep_disc_return + tail,
+            "return": ep.ret,
+            "qmax": ep.qmax,
+            "q_start": ep.q_start,
+            "discounted_return": disc_return,
             "reached": nxt.info["reached"] > 0,
             "bad": bad,
             "reward": nxt.reward,
@@ -209,49 +261,13 @@ def make_train(cfg: Config, env) -> TrainFns:
         if d.noise_episode_sd > 0:  # static: the default run's key stream is unchanged
             key, k_ep = jax.random.split(key)
             x = episode_noise(x, k_ep, done)
-        ep_return = jnp.where(done, 0.0, ep_return)
-        ep_qmax = jnp.where(done, -jnp.inf, ep_qmax)
-        ep_disc_return = jnp.where(done, 0.0, ep_disc_return)
-        ep_discount = jnp.where(done, 1.0, ep_discount)
         env_steps = ts.env_steps + 1
-
-        def updates(ddpg):
-            def body(carry, k):
-                ddpg, n_done = carry
-                batch = parallel.shard_batch(replay.replay_sample(buf, k, d.batch_size), devices)
-                train_actor = learner.actor_trains(n_done, d.critic_warmup_updates)
-                taught = None if hp.anchor_weight_untaught is None else env.pretrain_coverage(batch.obs)
-                ddpg, m = learner.update(ddpg, batch, hp, heads, train_actor=train_actor, taught=taught)
-                return (ddpg, n_done + 1), m
-
-            (ddpg, _), m = jax.lax.scan(body, (ddpg, ts.updates), jax.random.split(k_upd, d.updates_per_step))
-            return ddpg, m
-
-        def no_updates(ddpg):
-            z = jnp.zeros(d.updates_per_step, jnp.float32)
-            return ddpg, {"critic_loss": z, "actor_loss": z, "q_mean": z, "q_max": z, "actor_trained": z}
-
         ready = (env_steps > d.warmup_steps) & (buf.size >= d.batch_size) & (d.updates_per_step > 0)
-        ddpg, m = jax.lax.cond(ready, updates, no_updates, ts.ddpg)
-        trained = m.pop("actor_trained")
-        stats.update({k: jnp.mean(v) for k, v in m.items()})
-        # The actor loss averaged over the updates that trained the actor (nan if none did).
-        stats["actor_loss"] = jnp.sum(m["actor_loss"] * trained) / jnp.sum(trained)
+        ddpg, m = gradient_updates(ts.ddpg, buf, k_upd, ts.updates, ready)
+        stats.update(m)
         stats["updated"] = ready
-        ts = TrainState(
-            ddpg,
-            buf,
-            env_state,
-            x,
-            key,
-            env_steps,
-            ts.updates + jnp.where(ready, d.updates_per_step, 0).astype(jnp.int32),
-            ep_return,
-            ep_qmax,
-            ep_q_start,
-            ep_disc_return,
-            ep_discount,
-        )
+        n_updates = ts.updates + jnp.where(ready, d.updates_per_step, 0).astype(jnp.int32)
+        ts = TrainState(ddpg, buf, env_state, x, key, env_steps, n_updates, *_episode_reset(ep, done))
         return ts, stats
 
     def chunk(ts: TrainState):
