@@ -36,36 +36,54 @@ def test_episode_drive_offsets_are_drawn_at_start_and_redrawn_at_each_reset():
     assert np.all(x3 != x0[:, drive]) and abs(x3.std() / scale - 0.5) < 0.1
 
 
-def test_episode_start_q_and_discounted_return_are_what_the_episode_collected():
-    """The critic-error check's data (`stats["q_start"]`, `stats["discounted_return"]` at each
-    finished episode): with a frozen critic that outputs the constant c (no updates), Q at the
-    episode's first step is c and its discounted return is sum_k gamma^k r_k over its 10 steps of
-    0.02 s plus gamma^10 c, the bootstrap where the time limit cut it off (as in the TD target)."""
+def test_critic_probes_record_q_and_the_discounted_return_collected_after_it():
+    """The critic check's data (`stats["probe_q"]`, `["probe_return"]` where `["probe_end"]`): with
+    a frozen critic that outputs the constant c, a probe records c where it starts and closes with
+    sum_k gamma^k r_k over its steps plus gamma^k c, the bootstrap where the time limit cut it off
+    (as in the TD target). gamma 0.7: probes of ceil(3 / 0.3) = 10 steps, the smoke's episode
+    length; gamma 0.5: 6 steps, so the episode's 10 steps hold a probe of 6 and one of 4 (closed
+    by the episode's end). Probes started before the critic's first update are not reported."""
     import jax
     import jax.numpy as jnp
 
     import salamander_mjx as sm
     from salamander_mjx.learners.ddpg import train as T
 
-    cfg = sm.load_config("smoke", ["train.num_envs=8", "ddpg.updates_per_step=0"])
-    fns = T.make_train(cfg, sm.make_env(cfg))
-    ts = jax.jit(fns.init)(jax.random.PRNGKey(5), None)
     c = 0.7
-    critic = jax.tree.map(jnp.zeros_like, ts.ddpg.critic)
-    critic[-1]["b"] = critic[-1]["b"] + c
-    ts = ts._replace(ddpg=ts.ddpg._replace(critic=critic))
-    f = jax.jit(fns.chunk)
-    stats = []
-    for _ in range(3):  # 12 steps: every env finishes its first 10-step episode
-        ts, s = f(ts)
-        stats.append(jax.tree.map(np.asarray, s))
-    keys = ("done", "reward", "q_start", "discounted_return")
-    cat = {k: np.concatenate([s[k] for s in stats]) for k in keys}
-    gamma = cfg.ddpg.gamma
-    assert cat["done"][9].all() and not cat["done"][:9].any()
-    expect = (gamma ** np.arange(10)[:, None] * cat["reward"][:10]).sum(0) + gamma**10 * c
-    np.testing.assert_allclose(cat["discounted_return"][9], expect, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(cat["q_start"][9], c, rtol=1e-6)
-    # the next episode starts afresh: after 2 of its steps, its return is its own 2 rewards + tail
-    expect2 = cat["reward"][10] + gamma * cat["reward"][11] + gamma**2 * c
-    np.testing.assert_allclose(cat["discounted_return"][11], expect2, rtol=1e-5, atol=1e-6)
+    for gamma, lengths in ((0.7, (10,)), (0.5, (6, 4))):
+        assert T.probe_length(gamma) == lengths[0]
+        cfg = sm.load_config("smoke", ["train.num_envs=8", "ddpg.updates_per_step=0", f"ddpg.gamma={gamma}"])
+        fns = T.make_train(cfg, sm.make_env(cfg))
+        ts = jax.jit(fns.init)(jax.random.PRNGKey(5), None)
+        critic = jax.tree.map(jnp.zeros_like, ts.ddpg.critic)
+        critic[-1]["b"] = critic[-1]["b"] + c
+        # as if the critic had been trained: probes report only a critic that had updates
+        ts = ts._replace(ddpg=ts.ddpg._replace(critic=critic), updates=jnp.int32(1))
+        f = jax.jit(fns.chunk)
+        stats = []
+        for _ in range(3):  # 12 steps: every env finishes its first 10-step episode
+            ts, s = f(ts)
+            stats.append(jax.tree.map(np.asarray, s))
+        cat = {k: np.concatenate([s[k] for s in stats]) for k in ("done", "reward", "probe_end", "probe_q",
+                                                                  "probe_return")}
+        assert cat["done"][9].all() and not cat["done"][:9].any()
+        t0 = 0
+        for n in lengths:  # each probe closes at its last step with its own rewards + the tail
+            end = t0 + n - 1
+            assert cat["probe_end"][end].all() and not cat["probe_end"][t0:end].any()
+            expect = (gamma ** np.arange(n)[:, None] * cat["reward"][t0 : end + 1]).sum(0) + gamma**n * c
+            np.testing.assert_allclose(cat["probe_return"][end], expect, rtol=1e-5, atol=1e-6)
+            np.testing.assert_allclose(cat["probe_q"][end], c, rtol=1e-6)
+            t0 = end + 1
+    ts0 = jax.jit(fns.init)(jax.random.PRNGKey(5), None)  # updates 0: the first probes are not reported
+    ends = []
+    for _ in range(2):  # 8 steps: the 6-step probes close
+        ts0, s0 = f(ts0)
+        ends.append(np.asarray(s0["probe_end"]))
+    assert not np.concatenate(ends).any()
+    # trained from step 8 on: the probe that started untrained at step 6 and closes at step 9 is
+    # not reported; the one from step 10 closes at step 15, reported
+    ts0, s0 = f(ts0._replace(updates=jnp.int32(1)))
+    assert not np.asarray(s0["probe_end"]).any()
+    ts0, s0 = f(ts0)
+    assert np.asarray(s0["probe_end"])[3].all() and not np.asarray(s0["probe_end"])[:3].any()

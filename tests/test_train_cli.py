@@ -70,6 +70,7 @@ def test_smoke_run_writes_everything(golden):
     assert losses[-1] < losses[0]
     for r in rows:  # the critic's health beside every row, and in eval.json
         assert isinstance(r["critic_diverging"], bool) and r["reward_min"] <= r["reward_max"]
+        assert (r["critic_probes"] > 0) == np.isfinite(r["probe_q_mean"]) == np.isfinite(r["critic_error"])
     assert "critic_diverging_chunks" in ev
 
 
@@ -322,34 +323,28 @@ def test_critic_health_flags_a_mean_q_no_return_of_the_rewards_allows():
     assert trainer.critic_health(rows[1:], 0.9)["critic_diverging"] is True  # bound 2.0 without row 0
 
 
-def test_critic_health_flags_a_critic_off_its_episodes_returns_by_more_than_they_spread():
+def test_critic_health_flags_a_critic_its_probes_find_over_estimating():
     """The paper's settings on v3 inflated Q to 16 at gamma 0.99 with rewards ~0: inside the reward
-    bound (100 x the largest reward). The second check compares the critic at episode starts with
-    the discounted returns those episodes collected: off by 0.4 where returns so far spread over
-    1.5 is healthy, off by 2 (either sign) is diverging; the spread covers every row so far; no
-    finished episode (NaN) or no update yet flags nothing."""
+    bound (100 x the largest reward). The probe check compares the critic's Q where its probes
+    started with the discounted returns the envs then collected: over by 0.4 at Q 1.5 is healthy
+    (tolerance: the rewards' spread 2.57 > half of 1.5), over by 2.57+ at Q below 5.14 too, over
+    by 16 at Q 16 is diverging (tolerance 8); an under-estimate of any size is left to the bound;
+    no closed probe (NaN) flags nothing."""
     from salamander_mjx.learners.ddpg import trainer
 
-    def row(q_start, g_mean, g_lo, g_hi, q_mean=1.0):
-        g = {"discounted_return_mean": g_mean, "discounted_return_min": g_lo, "discounted_return_max": g_hi}
-        return {"reward_max": 2.07, "reward_min": -0.5, "q_mean": q_mean, "q_start_mean": q_start, **g}
+    def row(probe_q, probe_return, q_mean=1.0):
+        return {"reward_max": 2.07, "reward_min": -0.5, "q_mean": q_mean, "probe_q_mean": probe_q,
+                "probe_return_mean": probe_return}
 
-    rows = [row(0.5, 0.1, -0.2, 1.3)]  # returns spread over 1.5 (rewards over 2.57: the tolerance)
-    h = trainer.critic_health(rows, 0.99)
+    h = trainer.critic_health([row(1.5, 1.1)], 0.99)
     assert h["critic_error"] == pytest.approx(0.4) and h["critic_tolerance"] == pytest.approx(2.57)
     assert h["critic_diverging"] is False and h["q_high"] == pytest.approx(207.0)
-    rows = [row(0.5, 0.1, -0.2, 3.0), row(16.0, -0.14, -0.3, 0.2, q_mean=16.0)]  # the paper's collapse
-    h = trainer.critic_health(rows, 0.99)
-    assert h["critic_tolerance"] == pytest.approx(3.3) and h["critic_diverging"] is True
-    assert trainer.critic_health(rows[1:], 0.99)["critic_diverging"] is True
-    rows[-1]["q_start_mean"] = -0.14 - 3.4  # under-estimating by more than the spread
-    assert trainer.critic_health(rows, 0.99)["critic_diverging"] is True
-    rows[-1]["q_start_mean"] = 3.0  # off by 3.14 < 3.3
-    assert trainer.critic_health(rows, 0.99)["critic_diverging"] is False
-    rows[-1]["discounted_return_mean"] = float("nan")  # no episode finished in this chunk
-    assert trainer.critic_health(rows, 0.99)["critic_diverging"] is False
-    rows[-1].update(q_mean=float("nan"), q_start_mean=50.0, discounted_return_mean=0.0)  # no update yet
-    assert trainer.critic_health(rows, 0.99)["critic_diverging"] is False
+    assert trainer.critic_health([row(5.0, 2.5)], 0.99)["critic_diverging"] is False  # 2.5 < 2.57
+    h = trainer.critic_health([row(1.5, 1.1), row(16.0, -0.14, q_mean=16.0)], 0.99)  # the collapse
+    assert h["critic_tolerance"] == pytest.approx(8.0) and h["critic_diverging"] is True
+    assert trainer.critic_health([row(6.0, 2.8)], 0.99)["critic_diverging"] is True  # 3.2 > 3.0
+    assert trainer.critic_health([row(0.0, 5.0)], 0.99)["critic_diverging"] is False  # under-estimates
+    assert trainer.critic_health([row(float("nan"), float("nan"))], 0.99)["critic_diverging"] is False
 
 
 def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path, cli):

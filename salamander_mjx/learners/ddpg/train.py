@@ -39,9 +39,11 @@ class TrainState(NamedTuple):
     updates: jax.Array  # int32 [] gradient updates done
     ep_return: jax.Array  # [num_envs] return of the running episode
     ep_qmax: jax.Array  # [num_envs] max Q(s, a) of the running episode
-    ep_q_start: jax.Array  # [num_envs] Q(s_0, a_0) at the running episode's first step
-    ep_disc_return: jax.Array  # [num_envs] sum_k gamma^k r_k of the running episode so far
-    ep_discount: jax.Array  # [num_envs] gamma^k for the running episode's next reward (1 at its start)
+    probe_q: jax.Array  # [num_envs] Q(s_t, a_t) where the running critic probe started (`_probe_step`)
+    probe_return: jax.Array  # [num_envs] sum_k gamma^k r_{t+k} the probe has collected so far
+    probe_discount: jax.Array  # [num_envs] gamma^k for the probe's next reward (1 at its start)
+    probe_steps: jax.Array  # int32 [num_envs] steps the probe has run
+    probe_trained: jax.Array  # bool [num_envs] the critic had been updated when the probe started
 
 
 def _normalized_scale(spec) -> np.ndarray:
@@ -125,41 +127,62 @@ class TrainFns(NamedTuple):
     env: object
 
 
+PROBE_HORIZONS = 3.0
+"""A critic probe runs ceil(PROBE_HORIZONS / (1 - gamma)) steps (30 at gamma 0.9, 300 at 0.99):
+the critic's own value at its end weighs gamma^steps ~ 5 % of the check."""
+
+
+def probe_length(gamma: float) -> int:
+    """Steps of one critic probe for discount `gamma` (`PROBE_HORIZONS`)."""
+    return int(np.ceil(PROBE_HORIZONS / (1.0 - gamma)))
+
+
 class _Episodes(NamedTuple):
-    """The running episodes' accounting ([num_envs] each; TrainState's ep_* fields)."""
+    """The running episodes' and critic probes' accounting ([num_envs] each; TrainState's ep_* and
+    probe_* fields)."""
 
     ret: jax.Array
     qmax: jax.Array
-    q_start: jax.Array
-    disc_return: jax.Array
-    discount: jax.Array
+    probe_q: jax.Array
+    probe_return: jax.Array
+    probe_discount: jax.Array
+    probe_steps: jax.Array
+    probe_trained: jax.Array
 
 
-def _episode_step(ts: TrainState, q, q_end, reward, terminated, gamma: float):
-    """The running episodes after one step: return, max Q, and the critic's estimate at each
-    episode's start against the discounted return the episode then collected (plus
-    gamma^T Q(s_T, pi(s_T)) where the time limit cut it off, as the TD target bootstraps there):
-    their gap is the critic's error on the policy's own episodes. Returns (episodes, the
-    discounted return with that tail [num_envs])."""
+def _episode_step(ts: TrainState, q, q_end, reward, done, terminated, gamma: float):
+    """The running episodes and critic probes after one step. A probe records the critic's Q(s_t,
+    a_t) and then the discounted return the env collects from there, for `probe_length(gamma)`
+    steps or until the episode ends; it closes with gamma^k Q(s_{t+k}, pi(s_{t+k})) where it did
+    not end by termination (as the TD target bootstraps). Over many probes, the mean Q at their
+    starts minus the mean of what they collected is the critic's error on the policy's own data
+    (`trainer.critic_health`). Returns (episodes, stats: probe_end [num_envs] bool (a probe of a
+    critic already trained closed on a finite step), probe_q, probe_return)."""
+    start = ts.probe_steps == 0
     ep = _Episodes(
         ts.ep_return + reward,
         jnp.maximum(ts.ep_qmax, q),
-        jnp.where(ts.ep_discount >= 1.0, q, ts.ep_q_start),
-        ts.ep_disc_return + ts.ep_discount * reward,
-        ts.ep_discount * gamma,
+        jnp.where(start, q, ts.probe_q),
+        ts.probe_return + ts.probe_discount * reward,
+        ts.probe_discount * gamma,
+        ts.probe_steps + 1,
+        jnp.where(start, ts.updates > 0, ts.probe_trained),
     )
-    tail = jnp.where(terminated > 0, 0.0, ep.discount * q_end)
-    return ep, ep.disc_return + tail
+    closes = (ep.probe_steps >= probe_length(gamma)) | done
+    tail = jnp.where(terminated > 0, 0.0, ep.probe_discount * q_end)
+    end = closes & ep.probe_trained
+    return ep, closes, {"probe_end": end, "probe_q": ep.probe_q, "probe_return": ep.probe_return + tail}
 
 
-def _episode_reset(ep: _Episodes, done) -> _Episodes:
-    """Where an episode ended ([num_envs] bool), the next one starts from zero."""
-    return _Episodes(
-        jnp.where(done, 0.0, ep.ret),
-        jnp.where(done, -jnp.inf, ep.qmax),
-        ep.q_start,
-        jnp.where(done, 0.0, ep.disc_return),
-        jnp.where(done, 1.0, ep.discount),
+def _episode_reset(ep: _Episodes, done, closes) -> _Episodes:
+    """Where an episode ended ([num_envs] bool) the next one starts from zero, and where a probe
+    closed the next one starts at the next step."""
+    return ep._replace(
+        ret=jnp.where(done, 0.0, ep.ret),
+        qmax=jnp.where(done, -jnp.inf, ep.qmax),
+        probe_return=jnp.where(closes, 0.0, ep.probe_return),
+        probe_discount=jnp.where(closes, 1.0, ep.probe_discount),
+        probe_steps=jnp.where(closes, 0, ep.probe_steps),
     )
 
 
@@ -224,7 +247,10 @@ def make_train(cfg: Config, env) -> TrainFns:
         x0 = jnp.broadcast_to(mu, (n, env.action_size)).astype(jnp.float32)
         if d.noise_episode_sd > 0:
             x0 = episode_noise(x0, jax.random.fold_in(k_run, 1), jnp.ones(n, bool))
-        ep = _Episodes(z, jnp.full(n, -jnp.inf, jnp.float32), z, z, jnp.ones(n, jnp.float32))
+        ep = _Episodes(
+            z, jnp.full(n, -jnp.inf, jnp.float32), z, z, jnp.ones(n, jnp.float32), jnp.zeros(n, jnp.int32),
+            jnp.zeros(n, bool),
+        )
         return TrainState(ddpg, buf, env_state, x0, k_run, jnp.int32(0), jnp.int32(0), *ep)
 
     def one_step(ts: TrainState, _):
@@ -245,13 +271,12 @@ def make_train(cfg: Config, env) -> TrainFns:
         q = networks.critic_apply(ts.ddpg.critic, s.obs, a)
         a_end = networks.actor_apply(ts.ddpg.actor, nxt.obs, heads)
         q_end = networks.critic_apply(ts.ddpg.critic, nxt.obs, a_end)
-        ep, disc_return = _episode_step(ts, q, q_end, nxt.reward, terminated, d.gamma)
+        ep, closes, probe = _episode_step(ts, q, q_end, nxt.reward, done, terminated, d.gamma)
         stats = {
             "done": done,
             "return": ep.ret,
             "qmax": ep.qmax,
-            "q_start": ep.q_start,
-            "discounted_return": disc_return,
+            **probe,
             "reached": nxt.info["reached"] > 0,
             "bad": bad,
             "reward": nxt.reward,
@@ -267,7 +292,7 @@ def make_train(cfg: Config, env) -> TrainFns:
         stats.update(m)
         stats["updated"] = ready
         n_updates = ts.updates + jnp.where(ready, d.updates_per_step, 0).astype(jnp.int32)
-        ts = TrainState(ddpg, buf, env_state, x, key, env_steps, n_updates, *_episode_reset(ep, done))
+        ts = TrainState(ddpg, buf, env_state, x, key, env_steps, n_updates, *_episode_reset(ep, done, closes))
         return ts, stats
 
     def chunk(ts: TrainState):
@@ -287,7 +312,7 @@ def shardings(ts: TrainState):
     sh = parallel.env_sharding(devices)
     rep = NamedSharding(sh.mesh, PartitionSpec())
     out = jax.tree.map(lambda _: rep, ts)
-    names = ("env_state", "noise", "ep_return", "ep_qmax", "ep_q_start", "ep_disc_return", "ep_discount")
+    names = ("env_state", "noise", "ep_return", "ep_qmax", *(f for f in ts._fields if f.startswith("probe_")))
     return out._replace(**{k: jax.tree.map(lambda _: sh, getattr(ts, k)) for k in names})
 
 

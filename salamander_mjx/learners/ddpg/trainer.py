@@ -43,8 +43,8 @@ def summarize(stats: dict, chunk: int, env_steps: int, updates: int, wall: float
     done = stats["done"]
     n_ep = int(done.sum())
     upd = stats["updated"]
-    judged = done & ~stats["bad"]  # finished episodes that did not explode
-    q0, g0 = stats["q_start"][judged], stats["discounted_return"][judged]
+    probes = stats["probe_end"] & ~stats["bad"]  # critic probes that closed on a finite step
+    pq, pg = stats["probe_q"][probes], stats["probe_return"][probes]
 
     def mean_if(k):  # over the steps that updated (and, for the actor loss, trained the actor)
         v = stats[k][upd]
@@ -63,11 +63,10 @@ def summarize(stats: dict, chunk: int, env_steps: int, updates: int, wall: float
         "success_rate": float(stats["reached"][done].mean()) if n_ep else float("nan"),
         "q_mean": mean_if("q_mean"),
         "q_max": mean_if("q_max"),
-        # the critic at the finished episodes' first steps against what those episodes collected
-        "q_start_mean": float(q0.mean()) if q0.size else float("nan"),
-        "discounted_return_mean": float(g0.mean()) if g0.size else float("nan"),
-        "discounted_return_max": float(g0.max()) if g0.size else float("nan"),
-        "discounted_return_min": float(g0.min()) if g0.size else float("nan"),
+        # the critic where its probes started against what the envs then collected (`critic_health`)
+        "critic_probes": int(probes.sum()),
+        "probe_q_mean": float(pq.mean()) if pq.size else float("nan"),
+        "probe_return_mean": float(pg.mean()) if pg.size else float("nan"),
         "critic_loss": mean_if("critic_loss"),
         "actor_loss": mean_if("actor_loss"),
         "drive_mean": float(stats["env/drive"].mean()),
@@ -84,20 +83,21 @@ def critic_health(rows: list[dict], gamma: float) -> dict:
     - bound: no discounted return can exceed max r / (1 - gamma) or fall below min r / (1 - gamma),
       with r every reward collected so far [m/s], so a batch-mean Q outside [q_low, q_high] is not a
       learned value (issue 31's v2 collapse: mean Q 0.5 -> 8.5 with rewards < 0.3 m/s);
-    - error: the critic's mean Q at the chunk's finished episodes' first steps minus the mean
-      discounted return those episodes then collected (`critic_error`, in return units) is larger
-      in size than `critic_tolerance`, the spread of the episodes' discounted returns so far (max -
-      min, at least the spread of single rewards): the critic is then wrong by more than all the
-      outcomes it has seen differ. This catches a critic that inflates within the bound, which at
-      gamma 0.99 is 100 x the largest reward (the paper's settings on v3: mean Q 0.9 -> 16 with
-      rewards ~0 and the bound at 207).
+    - probes: the chunk's critic probes (`learners.ddpg.train._episode_step`: the critic's Q at a
+      step against the discounted return the env collected over the next ~3 / (1 - gamma) steps)
+      say the critic over-estimates (`critic_error` = mean probe Q - mean probe return, in return
+      units) by more than `critic_tolerance`: half its own mean estimate there, and at least the
+      spread of single rewards so far (max r - min r). The critic's values are then mostly not
+      backed by what the policy collects. This catches a critic that inflates inside the bound,
+      which at gamma 0.99 is 100 x the largest reward (the paper's settings on v3: mean Q 0.9 -> 16
+      with rewards ~0 and a bound of 207). Under-estimation is left to the bound: a critic that
+      is still learning starts below the returns.
     Returns {q_high, q_low, critic_error, critic_tolerance, critic_diverging} (NaN and False where
-    there is no update or no finished episode yet)."""
+    there is no update or no closed probe yet)."""
     nan = float("nan")
 
     def extreme(f, key):
-        vals = [r.get(key, nan) for r in rows]
-        vals = [v for v in vals if np.isfinite(v)]
+        vals = [v for v in (r.get(key, nan) for r in rows) if np.isfinite(v)]
         return f(vals) if vals else nan
 
     r_hi, r_lo = extreme(max, "reward_max"), extreme(min, "reward_min")
@@ -106,18 +106,16 @@ def critic_health(rows: list[dict], gamma: float) -> dict:
     last = rows[-1] if rows else {}
     q = last.get("q_mean", nan)
     out_of_bound = bool(np.isfinite(q) and np.isfinite(q_high) and (q > q_high or q < q_low))
-    spread = extreme(max, "discounted_return_max") - extreme(min, "discounted_return_min")
-    tolerance = max(spread, r_hi - r_lo) if np.isfinite(spread) else nan
-    error = last.get("q_start_mean", nan) - last.get("discounted_return_mean", nan)
-    if not np.isfinite(q):  # no update yet: the critic is the untrained initialisation
-        error = nan
-    wrong = bool(np.isfinite(error) and np.isfinite(tolerance) and abs(error) > tolerance)
+    probe_q = last.get("probe_q_mean", nan)
+    error = probe_q - last.get("probe_return_mean", nan)
+    tolerance = max(0.5 * abs(probe_q), r_hi - r_lo) if np.isfinite(probe_q) else nan
+    over = bool(np.isfinite(error) and np.isfinite(tolerance) and error > tolerance)
     return {
         "q_high": q_high,
         "q_low": q_low,
         "critic_error": error,
         "critic_tolerance": tolerance,
-        "critic_diverging": out_of_bound or wrong,
+        "critic_diverging": out_of_bound or over,
     }
 
 
@@ -282,10 +280,9 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
                 warned_divergence = True
                 log(
                     f"warning: the critic is diverging at chunk {chunk}: mean Q {row['q_mean']:+.2f} "
-                    f"(the rewards allow [{row['q_low']:+.2f}, {row['q_high']:+.2f}]); at episode starts "
-                    f"it is off the discounted return collected by {row['critic_error']:+.2f}, the "
-                    f"returns so far spread over {row['critic_tolerance']:.2f} (metrics.jsonl: "
-                    "critic_diverging)"
+                    f"(the rewards allow [{row['q_low']:+.2f}, {row['q_high']:+.2f}]); its probes "
+                    f"over-estimate the returns collected by {row['critic_error']:+.2f} (tolerated: "
+                    f"{row['critic_tolerance']:.2f}; metrics.jsonl: critic_diverging)"
                 )
             row.update(_curve_point(cfg, env, ts, chunk, n_chunks))
             episodes.extend(finished_episodes(stats, chunk))
