@@ -1,8 +1,36 @@
-"""Entry-point helpers of the commands: JAX settings (salamander_mjx.runtime) and CLI config loading."""
+"""Entry-point helpers of the commands: JAX settings (salamander_mjx.runtime), the flags of a run
+over several processes, and CLI config loading."""
 
-from salamander_mjx.runtime import set_cpu_devices, setup_jax
+from salamander_mjx.runtime import is_writer, set_cpu_devices, setup_distributed, setup_jax
 
-__all__ = ["cli_config", "set_cpu_devices", "setup_jax"]
+__all__ = ["add_distributed_args", "cli_config", "distributed", "is_writer", "set_cpu_devices", "setup_jax"]
+
+
+def add_distributed_args(parser) -> None:
+    """--coordinator / --num-processes / --process-id: one run over several processes or hosts
+    (JAX's distributed runtime, `runtime.setup_distributed`; docs/scale-out.md)."""
+    g = parser.add_argument_group("several processes (docs/scale-out.md)")
+    g.add_argument(
+        "--coordinator",
+        default=None,
+        help="host:port of process 0, or auto (SLURM, Open MPI); default $SALAMANDER_COORDINATOR, "
+        "unset: one process",
+    )
+    g.add_argument("--num-processes", type=int, default=None, help="default $SALAMANDER_NUM_PROCESSES")
+    g.add_argument("--process-id", type=int, default=None, help="default $SALAMANDER_PROCESS_ID")
+
+
+def distributed(args) -> bool:
+    """Join the processes named by the command's flags (`add_distributed_args`) or the
+    environment; on a bad setting print one `error:` line and return False."""
+    import sys
+
+    try:
+        setup_distributed(args.coordinator, args.num_processes, args.process_id)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return False
+    return True
 
 
 def cli_config(name: str, overrides):

@@ -1,13 +1,15 @@
 """Evaluate a training run again: its latest checkpoint on the run's own eval starts.
 
     python -m experiments.evaluate RUN_DIR [--episodes N] [--out FILE]
+        [--coordinator HOST:PORT --num-processes N --process-id I]
 
 Runs the deterministic actor, the fixed PAPER_GROUND gait, the best fixed switch and the
 pre-trained actor the run started from on the same starts (the run's config and seed;
 `--episodes` overrides train.eval_episodes), as the training's own evaluation did
 (`salamander_mjx.learners.ddpg.trainer.reevaluate`). Writes FILE (default RUN_DIR/reeval.json), prints the
 success rates with their standard errors and, with the run's own episode count, whether the
-figures equal its eval.json.
+figures equal its eval.json. Over several processes (docs/scale-out.md) the episodes are
+sharded over every process's devices and process 0 writes and prints.
 """
 
 from __future__ import annotations
@@ -35,13 +37,16 @@ def main(argv=None) -> int:
     ap.add_argument("run", help="a training run directory")
     ap.add_argument("--episodes", type=int, default=None, help="eval episodes (default: the run's)")
     ap.add_argument("--out", default=None, help="where to write the result (default RUN/reeval.json)")
+    from experiments._setup import add_distributed_args, distributed, is_writer, set_cpu_devices, setup_jax
+
+    add_distributed_args(ap)
     args = ap.parse_args(argv)
     if args.episodes is not None and args.episodes < 1:
         print(f"error: --episodes is {args.episodes}; expected a positive count", file=sys.stderr)
         return 2
-    from experiments._setup import set_cpu_devices, setup_jax
-
     set_cpu_devices()
+    if not distributed(args):
+        return 2
     setup_jax()
     import salamander_mjx as sm
     from salamander_mjx import rundir
@@ -51,6 +56,8 @@ def main(argv=None) -> int:
     except ValueError as e:  # not a run directory, no checkpoint, a bad config
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if not is_writer():
+        return 0
     out = pathlib.Path(args.out) if args.out else pathlib.Path(args.run) / "reeval.json"
     rundir.save_json(out, result)
     n = result["eval_episodes"]

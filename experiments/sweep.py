@@ -2,13 +2,15 @@
 
     python -m experiments.sweep [--config NAME] [--controller PATH|paper_ground|paper_mud|paper_switch]
         [--duration S] [--out DIR] [--chunk-size N] grid.mud_friction=0.05:1.5:64 [grid.NAME=...]
-        [section.field=value ...]
+        [section.field=value ...] [--coordinator HOST:PORT --num-processes N --process-id I]
 
 `grid.NAME=start:stop:num` (inclusive linspace) or `grid.NAME=v1,v2,...` names a terrain parameter
 (a field of TerrainConfig); other `key=value` arguments override the config as in experiments.train.
 Writes <out>/sweep.csv, <out>/sweep.json (settings, wall time) and PNG plots: speed and progress
 against each grid parameter, a heat map of the mud speed for two grid parameters, and (policy) the
-CPG parameters the policy used in mud.
+CPG parameters the policy used in mud. Over several processes (docs/scale-out.md) the grid is
+sharded over every process's devices; process 0 writes and prints, the rows are a one-process
+run's.
 """
 
 from __future__ import annotations
@@ -21,7 +23,14 @@ import time
 
 import numpy as np
 
-from experiments._setup import cli_config, set_cpu_devices, setup_jax
+from experiments._setup import (
+    add_distributed_args,
+    cli_config,
+    distributed,
+    is_writer,
+    set_cpu_devices,
+    setup_jax,
+)
 
 
 def _args(argv):
@@ -39,6 +48,7 @@ def _args(argv):
     p.add_argument(
         "items", nargs="*", help="grid.NAME=start:stop:num | grid.NAME=v1,v2 | section.field=value"
     )
+    add_distributed_args(p)
     return p.parse_args(argv)
 
 
@@ -64,6 +74,8 @@ def main(argv=None) -> int:
     if cfg is None:
         return 2
     set_cpu_devices()
+    if not distributed(args):
+        return 2
     import salamander_mjx as sm
     from salamander_mjx import sweeps as S
 
@@ -76,12 +88,15 @@ def main(argv=None) -> int:
         return 2
     setup_jax()
     out = pathlib.Path(args.out or f"results/sweep-{time.strftime('%Y%m%d-%H%M%S')}")
-    out.mkdir(parents=True, exist_ok=True)
     n = int(np.prod([len(v) for v in grid.values()]))
-    print(f"sweep: {n} grid points x {args.duration:g} s, controller {ctrl.name}", flush=True)
+    if is_writer():
+        out.mkdir(parents=True, exist_ok=True)
+        print(f"sweep: {n} grid points x {args.duration:g} s, controller {ctrl.name}", flush=True)
     t0 = time.time()
     df = sm.sweep(cfg, ctrl, args.duration, chunk_size=args.chunk_size, **grid)
     wall = time.time() - t0
+    if not is_writer():  # the other processes computed their shards; process 0 writes
+        return 0
     df.to_csv(out / "sweep.csv", index=False)
     (out / "sweep.json").write_text(
         json.dumps(

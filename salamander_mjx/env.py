@@ -154,7 +154,9 @@ class SalamanderEnv(Env):
     def __init__(self, config: Config | None = None, **_unused):
         self.cfg = config if config is not None else load_config("default")
         self.mj_model: mujoco.MjModel = robot.build_model(self.cfg)
-        self.mjx_model = mjx.put_model(self.mj_model)
+        # This process's first device (MJX's default, jax.devices()[0], belongs to process 0 when
+        # several processes run one program: `runtime.setup_distributed`).
+        self.mjx_model = mjx.put_model(self.mj_model, device=jax.local_devices()[0])
         self.idx = robot.Indices(self.mj_model)
         self.n_substeps = self.cfg.n_substeps
         self.ctrl_dt = self.n_substeps * self.cfg.sim.sim_dt
@@ -179,7 +181,9 @@ class SalamanderEnv(Env):
         # MJX's own data layout (static contact set); `_at_rest` fills in kinematics and inertia.
         # One jitted call, not MJX's ops one by one (eagerly each op is compiled on its own and too
         # fast to compile for the persistent cache: 22 s of every start-up, measured).
-        self._init_data = jax.jit(self._at_rest)(mjx.make_data(self.mjx_model), jnp.asarray(self.init_qpos))
+        self._init_data = jax.jit(self._at_rest)(
+            mjx.make_data(self.mjx_model, device=jax.local_devices()[0]), jnp.asarray(self.init_qpos)
+        )
         # Trace-time caches: JAX traces (and vmaps) a jitted function once per argument shapes and
         # reuses it in every later trace that calls it, so the start state and the physics substep,
         # which each appear in many traced functions (step, bad-state reset, rollouts, training

@@ -3,12 +3,16 @@
 Uses only JAX's own runtime: a 1-D `Mesh` over `jax.devices()` and a `NamedSharding` that splits
 the leading (env) axis. Under `jit`, XLA partitions the vmapped step across the devices. On a CPU,
 several devices come from `--xla_force_host_platform_device_count` (set by the entry points, see
-experiments/_setup.py); across hosts, call `jax.distributed.initialize()` first.
+experiments/_setup.py); across processes and hosts, `runtime.setup_distributed` (JAX's
+multi-controller runtime) makes `jax.devices()` every process's devices: every process then runs
+the same program on the same inputs, placed from host copies (`place`), and gathers its results
+from all of them (`to_host`). docs/scale-out.md.
 """
 
 from __future__ import annotations
 
 import jax
+import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 
@@ -42,7 +46,30 @@ def shard_envs(tree, sharding: NamedSharding | None = None):
     leaves = jax.tree.leaves(tree)
     if leaves:
         check_divisible(leaves[0].shape[0], sharding.mesh.size)
+    return place(tree, sharding)
+
+
+def place(tree, sharding):
+    """`jax.device_put(tree, sharding)`; over several processes, from host copies of the leaves
+    (each process holds the same values and keeps the shards of its own devices)."""
+    if jax.process_count() > 1:
+        tree = jax.tree.map(np.asarray, tree)
     return jax.device_put(tree, sharding)
+
+
+def replicated(tree):
+    """The pytree on every device of the env mesh (e.g. a policy's weights)."""
+    return place(tree, NamedSharding(env_sharding().mesh, PartitionSpec()))
+
+
+def to_host(x) -> np.ndarray:
+    """A result as a numpy array; over several processes, gathered from every process's devices
+    (`multihost_utils.process_allgather`: every process gets the whole array)."""
+    if isinstance(x, jax.Array) and not x.is_fully_addressable:
+        from jax.experimental import multihost_utils
+
+        return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+    return np.asarray(x)
 
 
 def shard_batch(tree, devices=None):

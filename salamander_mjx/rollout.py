@@ -130,9 +130,7 @@ def run(
         keys, tp = jax.tree.map(lambda x: jnp.concatenate([x] * blocks), (keys, tp))
     keys, tp = parallel.shard_envs((keys, tp))
     if jax.device_count() > 1:  # the weights on every device
-        policies = jax.device_put(
-            policies, jax.sharding.NamedSharding(parallel.env_sharding().mesh, jax.sharding.PartitionSpec())
-        )
+        policies = parallel.replicated(policies)
     # Names label tables and plots, not programs: without them, policies of one kind and shape
     # (e.g. PAPER_GROUND and PAPER_MUD, or two trained actors) share one compiled rollout.
     if isinstance(policies, tuple):
@@ -143,7 +141,7 @@ def run(
     keep = np.concatenate([np.arange(n) + b * size for b in range(blocks)])
 
     def unpad(x, axis):
-        x = np.asarray(x)
+        x = parallel.to_host(x)
         return x if x.shape[axis] == len(keep) else np.take(x, keep, axis=axis)
 
     return Result(

@@ -1,5 +1,6 @@
 """Process-wide JAX settings, for entry points only (commands, notebooks, tests): never applied on
-import. `experiments/_setup.py` re-exports them for the commands."""
+import. `experiments/_setup.py` re-exports them for the commands (and their flags for several
+processes, `add_distributed_args`)."""
 
 import os
 import pathlib
@@ -16,6 +17,76 @@ def set_cpu_devices(n: int | None = None) -> int:
     if n > 1 and "xla_force_host_platform_device_count" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
     return n
+
+
+DISTRIBUTED_ENV = {
+    "coordinator": "SALAMANDER_COORDINATOR",
+    "num_processes": "SALAMANDER_NUM_PROCESSES",
+    "process_id": "SALAMANDER_PROCESS_ID",
+}
+"""The environment variables `setup_distributed` reads where its arguments are not given."""
+
+
+def setup_distributed(
+    coordinator: str | None = None,
+    num_processes: int | None = None,
+    process_id: int | None = None,
+    heartbeat_timeout_s: int = 100,
+) -> int:
+    """Join JAX's multi-controller runtime (`jax.distributed.initialize`) so that `jax.devices()`
+    is every process's devices and one jitted program runs across them (CPU collectives over
+    gloo). Call it in an entry point, after `set_cpu_devices` and before anything computes.
+
+    coordinator: "host:port" of process 0's coordinator, or "auto" for JAX's own cluster
+    detection (SLURM, Open MPI, ...); num_processes, process_id: this run's size and this
+    process's index. Each falls back to its environment variable (`DISTRIBUTED_ENV`). Without a
+    coordinator this is one process and nothing is done. A process that stops answering for
+    `heartbeat_timeout_s` seconds ends the others (the runtime's own heartbeat). Returns this
+    process's index (0 for one process). Raises ValueError naming the setting that is missing or
+    out of range."""
+    coordinator = coordinator or os.environ.get(DISTRIBUTED_ENV["coordinator"]) or None
+    if coordinator is None:
+        return 0
+
+    def number(name: str, value) -> int | None:
+        value = value if value is not None else os.environ.get(DISTRIBUTED_ENV[name])
+        if value is None or value == "":
+            return None
+        try:
+            return int(value)
+        except ValueError:
+            raise ValueError(f"{name}={value!r}: expected an integer") from None
+
+    n, i = number("num_processes", num_processes), number("process_id", process_id)
+    if coordinator != "auto":
+        if ":" not in coordinator:
+            raise ValueError(f"coordinator={coordinator!r}: expected host:port or auto")
+        if n is None or i is None:
+            missing = "num_processes" if n is None else "process_id"
+            env = DISTRIBUTED_ENV[missing]
+            raise ValueError(f"coordinator={coordinator!r} needs {missing} (its flag or {env})")
+    if n is not None and n < 1:
+        raise ValueError(f"num_processes={n}: allowed an integer >= 1")
+    if i is not None and not (0 <= i < (n or i + 1)):
+        raise ValueError(f"process_id={i}: allowed 0 <= process_id < num_processes={n}")
+    import jax
+
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(
+        coordinator_address=None if coordinator == "auto" else coordinator,
+        num_processes=n,
+        process_id=i,
+        heartbeat_timeout_seconds=int(heartbeat_timeout_s),
+    )
+    return jax.process_index()
+
+
+def is_writer() -> bool:
+    """Whether this process writes the run's files, logs and figures: process 0 (the only one
+    without `setup_distributed`)."""
+    import jax
+
+    return jax.process_index() == 0
 
 
 def default_cache_dir() -> str:

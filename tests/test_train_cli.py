@@ -70,7 +70,8 @@ def test_smoke_run_writes_everything(golden):
     assert losses[-1] < losses[0]
     for r in rows:  # the critic's health beside every row, and in eval.json
         assert isinstance(r["critic_diverging"], bool) and r["reward_min"] <= r["reward_max"]
-        assert (r["critic_probes"] > 0) == np.isfinite(r["probe_q_mean"]) == np.isfinite(r["critic_error"])
+        probed = r["critic_probes"] > 0
+        assert probed == np.isfinite(r["probe_q_mean"]) == np.isfinite(r["probe_error_sq_mean"])
     assert "critic_diverging_chunks" in ev
 
 
@@ -326,15 +327,18 @@ def test_critic_health_flags_a_mean_q_no_return_of_the_rewards_allows():
 def test_critic_health_flags_a_critic_its_probes_find_over_estimating():
     """The paper's settings on v3 inflated Q to 16 at gamma 0.99 with rewards ~0: inside the reward
     bound (100 x the largest reward). The probe check compares the critic's Q where its probes
-    started with the discounted returns the envs then collected: over by 0.4 at Q 1.5 is healthy
-    (tolerance: the rewards' spread 2.57 > half of 1.5), over by 2.57+ at Q below 5.14 too, over
-    by 16 at Q 16 is diverging (tolerance 8); an under-estimate of any size is left to the bound;
-    no closed probe (NaN) flags nothing."""
+    started with the discounted returns the envs then collected, pooled over the latest rows until
+    16 probes: over by 0.4 at Q 1.5 is healthy (tolerance: the rewards' spread 2.57 > half of 1.5),
+    over by 2.5 at Q 5 too, over by 16 at Q 16 is diverging (tolerance 8); an under-estimate of any
+    size is left to the bound; fewer than 16 probes in the whole run, or a pooled error within 3
+    standard errors of 0, flag nothing."""
     from salamander_mjx.learners.ddpg import trainer
 
-    def row(probe_q, probe_return, q_mean=1.0):
-        return {"reward_max": 2.07, "reward_min": -0.5, "q_mean": q_mean, "probe_q_mean": probe_q,
-                "probe_return_mean": probe_return}
+    def row(probe_q, probe_return, n=16, sq=None, q_mean=1.0):
+        err = probe_q - probe_return
+        return {"reward_max": 2.07, "reward_min": -0.5, "q_mean": q_mean, "critic_probes": n,
+                "probe_q_mean": probe_q, "probe_return_mean": probe_return,
+                "probe_error_sq_mean": err**2 if sq is None else sq}
 
     h = trainer.critic_health([row(1.5, 1.1)], 0.99)
     assert h["critic_error"] == pytest.approx(0.4) and h["critic_tolerance"] == pytest.approx(2.57)
@@ -344,7 +348,14 @@ def test_critic_health_flags_a_critic_its_probes_find_over_estimating():
     assert h["critic_tolerance"] == pytest.approx(8.0) and h["critic_diverging"] is True
     assert trainer.critic_health([row(6.0, 2.8)], 0.99)["critic_diverging"] is True  # 3.2 > 3.0
     assert trainer.critic_health([row(0.0, 5.0)], 0.99)["critic_diverging"] is False  # under-estimates
-    assert trainer.critic_health([row(float("nan"), float("nan"))], 0.99)["critic_diverging"] is False
+    assert trainer.critic_health([row(6.0, 2.8, n=15)], 0.99)["critic_diverging"] is False  # too few
+    # pooled: 8 probes over by 10 and 8 over by 0 -> over by 5 at Q (8 + 1) / 2
+    pooled = trainer.critic_health([row(1.0, 1.0, n=8), row(14.0, 4.0, n=8), row(5.0, 5.0, n=0)], 0.99)
+    assert pooled["critic_error"] == pytest.approx(5.0) and pooled["critic_diverging"] is True
+    # the same mean error, but the probes' errors spread by +-40: 3 s.e. = 3 x 40 / 4 = 30 > 5
+    noisy = [row(1.0, 1.0, n=8, sq=40.0**2), row(14.0, 4.0, n=8, sq=10.0**2 + 40.0**2)]
+    assert trainer.critic_health(noisy, 0.99)["critic_diverging"] is False
+    assert trainer.critic_health([row(float("nan"), float("nan"), n=0)], 0.99)["critic_diverging"] is False
 
 
 def test_reevaluating_a_run_gives_its_eval_figures(golden, tmp_path, cli):

@@ -67,6 +67,7 @@ def summarize(stats: dict, chunk: int, env_steps: int, updates: int, wall: float
         "critic_probes": int(probes.sum()),
         "probe_q_mean": float(pq.mean()) if pq.size else float("nan"),
         "probe_return_mean": float(pg.mean()) if pg.size else float("nan"),
+        "probe_error_sq_mean": float(((pq - pg) ** 2).mean()) if pq.size else float("nan"),
         "critic_loss": mean_if("critic_loss"),
         "actor_loss": mean_if("actor_loss"),
         "drive_mean": float(stats["env/drive"].mean()),
@@ -77,23 +78,49 @@ def summarize(stats: dict, chunk: int, env_steps: int, updates: int, wall: float
     }
 
 
+PROBES_TO_JUDGE = 16
+"""Closed critic probes the over-estimation check pools (the latest chunks' probes, at least this
+many) before it judges: one probe's return is noisy (the paper's single env closes one probe per
+300 steps, and its eq. (11) rewards swing by +-2 m/s); 512 envs close 512 at once."""
+
+
+def _pooled_probes(rows: list[dict]) -> tuple[float, float, float, int]:
+    """(mean probe Q, mean error Q - return, its standard error, probes) over the latest rows
+    holding at least PROBES_TO_JUDGE closed probes; NaN with fewer in the whole run."""
+    n, q, err, sq = 0, 0.0, 0.0, 0.0
+    for r in reversed(rows):
+        k = r.get("critic_probes", 0) or 0
+        if k:
+            q += k * r["probe_q_mean"]
+            err += k * (r["probe_q_mean"] - r["probe_return_mean"])
+            sq += k * r["probe_error_sq_mean"]
+            n += k
+        if n >= PROBES_TO_JUDGE:
+            mean = err / n
+            var = max(sq / n - mean**2, 0.0)
+            return q / n, mean, float(np.sqrt(var / n)), n
+    return float("nan"), float("nan"), float("nan"), n
+
+
 def critic_health(rows: list[dict], gamma: float) -> dict:
     """Whether the critic is diverging, from the metrics rows so far (the last is the current
     chunk). Two checks, either flags it:
     - bound: no discounted return can exceed max r / (1 - gamma) or fall below min r / (1 - gamma),
       with r every reward collected so far [m/s], so a batch-mean Q outside [q_low, q_high] is not a
       learned value (issue 31's v2 collapse: mean Q 0.5 -> 8.5 with rewards < 0.3 m/s);
-    - probes: the chunk's critic probes (`learners.ddpg.train._episode_step`: the critic's Q at a
-      step against the discounted return the env collected over the next ~3 / (1 - gamma) steps)
-      say the critic over-estimates (`critic_error` = mean probe Q - mean probe return, in return
-      units) by more than `critic_tolerance`: half its own mean estimate there, and at least the
-      spread of single rewards so far (max r - min r). The critic's values are then mostly not
-      backed by what the policy collects. This catches a critic that inflates inside the bound,
-      which at gamma 0.99 is 100 x the largest reward (the paper's settings on v3: mean Q 0.9 -> 16
-      with rewards ~0 and a bound of 207). Under-estimation is left to the bound: a critic that
-      is still learning starts below the returns.
+    - probes: the latest critic probes (`learners.ddpg.train._episode_step`: the critic's Q at a
+      step against the discounted return the env collected over the next ~3 / (1 - gamma) steps;
+      at least PROBES_TO_JUDGE of them, pooled over the latest chunks) say the critic
+      over-estimates (`critic_error` = mean probe Q - mean probe return, in return units) by more
+      than `critic_tolerance`: half its own mean estimate there, at least the spread of single
+      rewards so far (max r - min r), and at least 3 standard errors of the pooled mean. The
+      critic's values are then mostly not backed by what the policy collects. This catches a
+      critic that inflates inside the bound, which at gamma 0.99 is 100 x the largest reward (the
+      paper's settings on v3: mean Q 0.9 -> 16 with rewards ~0 and a bound of 207).
+      Under-estimation is left to the bound: a critic that is still learning starts below the
+      returns.
     Returns {q_high, q_low, critic_error, critic_tolerance, critic_diverging} (NaN and False where
-    there is no update or no closed probe yet)."""
+    there is no update or too few closed probes yet)."""
     nan = float("nan")
 
     def extreme(f, key):
@@ -106,9 +133,8 @@ def critic_health(rows: list[dict], gamma: float) -> dict:
     last = rows[-1] if rows else {}
     q = last.get("q_mean", nan)
     out_of_bound = bool(np.isfinite(q) and np.isfinite(q_high) and (q > q_high or q < q_low))
-    probe_q = last.get("probe_q_mean", nan)
-    error = probe_q - last.get("probe_return_mean", nan)
-    tolerance = max(0.5 * abs(probe_q), r_hi - r_lo) if np.isfinite(probe_q) else nan
+    probe_q, error, se, _ = _pooled_probes(rows)
+    tolerance = max(0.5 * abs(probe_q), r_hi - r_lo, 3.0 * se) if np.isfinite(probe_q) else nan
     over = bool(np.isfinite(error) and np.isfinite(tolerance) and error > tolerance)
     return {
         "q_high": q_high,
