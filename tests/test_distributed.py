@@ -101,13 +101,13 @@ def test_sweep_over_two_processes_gives_the_one_process_rows(tmp_path):
 
 
 @pytest.mark.slow  # two processes each compile the evaluation rollout
-def test_evaluation_over_two_processes_gives_the_one_process_outcomes(golden, tmp_path):
+def test_evaluation_over_two_processes_gives_the_one_process_outcomes(smoke_run, tmp_path):
     """`experiments.evaluate` of the session's smoke run over 2 processes x 1 device: the same
     reeval.json figures (every policy's outcomes and parameters) as 1 process x 2 devices."""
-    two = _launch("experiments.evaluate", golden, "--out", tmp_path / "two.json")
+    two = _launch("experiments.evaluate", smoke_run, "--out", tmp_path / "two.json")
     for i, p in enumerate(two):
         assert p.returncode == 0, f"process {i}: {p.stderr[-3000:]}"
-    one = _one_process("experiments.evaluate", golden, "--out", tmp_path / "one.json")
+    one = _one_process("experiments.evaluate", smoke_run, "--out", tmp_path / "one.json")
     assert one.returncode == 0, one.stderr[-3000:]
     a = json.loads((tmp_path / "two.json").read_text())
     b = json.loads((tmp_path / "one.json").read_text())
