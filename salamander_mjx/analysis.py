@@ -247,7 +247,7 @@ def train_run(out, config: str = "smoke", overrides=(), progress: bool = False):
     from salamander_mjx import learners
 
     cfg = C.load_config(config, list(overrides))
-    learners.make("ddpg", cfg).train(cfg.seed, out, progress=progress, log=lambda *_: None)
+    learners.make("ddpg", cfg).train(cfg.seed, out, progress=progress)
     return pathlib.Path(out)
 
 

@@ -8,7 +8,7 @@
 The agent knows only the Brax Env API (observation and action sizes, `reset`, `step_batch`,
 `reset_done`, `done`, `reward`, `info["time_limit"]`, `info["bad_state"]`, `metrics`) and the
 env's `action_spec` (output heads, ranges, which action the OU noise drives). The impure outer
-loop (progress, logs, checkpoints, signals, evaluation) is `salamander_mjx.training`.
+loop (progress, logs, checkpoints, signals, evaluation) is `learners.ddpg.trainer`.
 """
 
 from __future__ import annotations
@@ -21,9 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
-from salamander_mjx import parallel
+from salamander_mjx import optim, parallel
 from salamander_mjx.config import Config
-from salamander_mjx import optim
 from salamander_mjx.learners.ddpg import learner, networks, noise, replay
 
 
@@ -39,7 +38,7 @@ class TrainState(NamedTuple):
     updates: jax.Array  # int32 [] gradient updates done
     ep_return: jax.Array  # [num_envs] return of the running episode
     ep_qmax: jax.Array  # [num_envs] max Q(s, a) of the running episode
-    probe_q: jax.Array  # [num_envs] Q(s_t, a_t) where the running critic probe started (`_probe_step`)
+    probe_q: jax.Array  # [num_envs] Q(s_t, a_t) where the running critic probe started (`_episode_step`)
     probe_return: jax.Array  # [num_envs] sum_k gamma^k r_{t+k} the probe has collected so far
     probe_discount: jax.Array  # [num_envs] gamma^k for the probe's next reward (1 at its start)
     probe_steps: jax.Array  # int32 [num_envs] steps the probe has run

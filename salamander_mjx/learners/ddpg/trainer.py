@@ -414,22 +414,6 @@ def _curve_point(cfg: C.Config, env, ts, chunk: int, n_chunks: int) -> dict:
     }
 
 
-def train_run(out, config: str = "smoke", overrides=(), progress: bool = False) -> pathlib.Path:
-    """Train `config` (a preset name) into `out` in this process and return the run directory;
-    a finished run already there (eval.json) is returned as is, a stopped one is resumed.
-    For notebooks: `analysis.train_run("../runs/notebook_smoke")` from notebooks/ lands in the
-    repository's runs/."""
-    out = pathlib.Path(out)
-    run = RunDir(out)
-    if run.eval() is not None:
-        return out
-    if run.latest_checkpoint() is not None:
-        train(None, out, resume=True, progress=progress)
-    else:
-        train(C.load_config(config, list(overrides)), out, progress=progress)
-    return out
-
-
 def check_run(cfg: C.Config, path) -> None:
     """Refuse (ValueError) a run in `path` whose config differs from `cfg` other than its seed
     (nothing there: fine). Fields added since the run was made take their defaults, as on resume."""
