@@ -3,7 +3,15 @@ over several processes, and CLI config loading."""
 
 from salamander_mjx.runtime import is_writer, set_cpu_devices, setup_distributed, setup_jax
 
-__all__ = ["add_distributed_args", "cli_config", "distributed", "is_writer", "set_cpu_devices", "setup_jax"]
+__all__ = [
+    "add_distributed_args",
+    "cli_config",
+    "distributed",
+    "is_writer",
+    "peer_failed",
+    "set_cpu_devices",
+    "setup_jax",
+]
 
 
 def add_distributed_args(parser) -> None:
@@ -31,6 +39,33 @@ def distributed(args) -> bool:
         print(f"error: {e}", file=sys.stderr)
         return False
     return True
+
+
+def peer_failed(error: Exception, saved: str = "") -> None:
+    """End this process of a run over several processes after a collective failed because another
+    process died (JAX raises `JaxRuntimeError`, e.g. "Gloo all-reduce failed: Connection closed by
+    peer"): one `error:` line naming this process, the cause and what is saved, then exit 1 at
+    once. Exiting normally would wait in the runtime's shutdown barrier for the dead process until
+    the heartbeat timeout and then abort with a page of C++ log. Files are already complete: every
+    run file is written atomically or appended and flushed. Does nothing (returns) in one process,
+    where the error is the caller's to raise."""
+    import os
+    import sys
+
+    import jax
+
+    if jax.process_count() == 1:
+        return
+    cause = " ".join(str(error).split())
+    cause = cause if len(cause) <= 200 else cause[:197] + "..."
+    print(
+        f"error: process {jax.process_index()} of {jax.process_count()}: another process of this run "
+        f"stopped ({cause}){'; ' + saved if saved else ''}",
+        file=sys.stderr,
+        flush=True,
+    )
+    sys.stdout.flush()
+    os._exit(1)
 
 
 def cli_config(name: str, overrides):

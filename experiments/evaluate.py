@@ -51,8 +51,15 @@ def main(argv=None) -> int:
     import salamander_mjx as sm
     from salamander_mjx import rundir
 
+    import jax
+
     try:
         result = sm.trainer.reevaluate(args.run, args.episodes)
+    except jax.errors.JaxRuntimeError as e:  # over several processes: another one died
+        from experiments._setup import peer_failed
+
+        peer_failed(e, "nothing written")
+        raise
     except ValueError as e:  # not a run directory, no checkpoint, a bad config
         print(f"error: {e}", file=sys.stderr)
         return 2

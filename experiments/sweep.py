@@ -28,6 +28,7 @@ from experiments._setup import (
     cli_config,
     distributed,
     is_writer,
+    peer_failed,
     set_cpu_devices,
     setup_jax,
 )
@@ -93,7 +94,13 @@ def main(argv=None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         print(f"sweep: {n} grid points x {args.duration:g} s, controller {ctrl.name}", flush=True)
     t0 = time.time()
-    df = sm.sweep(cfg, ctrl, args.duration, chunk_size=args.chunk_size, **grid)
+    import jax
+
+    try:
+        df = sm.sweep(cfg, ctrl, args.duration, chunk_size=args.chunk_size, **grid)
+    except jax.errors.JaxRuntimeError as e:  # over several processes: another one died
+        peer_failed(e, "nothing written (a sweep writes its files at the end)")
+        raise
     wall = time.time() - t0
     if not is_writer():  # the other processes computed their shards; process 0 writes
         return 0

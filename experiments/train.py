@@ -13,6 +13,9 @@ and each seed's eval) and summary.png; re-running the same command reuses finish
 resumes a stopped one (`salamander_mjx.learners.ddpg.trainer.train_seeds`).
 --learner NAME trains another registered learner on the config's budget and evaluates it as
 DDPG's runs are (`salamander_mjx.learners.train_and_evaluate`).
+--coordinator HOST:PORT --num-processes N --process-id I (or SALAMANDER_COORDINATOR, ...): one run
+over N processes or hosts (docs/scale-out.md): the env batch is sharded over every process's
+devices, process 0 writes the run directory and logs; --out is then required.
 """
 
 from __future__ import annotations
@@ -32,13 +35,27 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default=None, help="comma-separated seeds: one run each, and a summary")
     ap.add_argument("--learner", default="ddpg", help="a registered learner (salamander_mjx.learners)")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. ddpg.tau=0.005 ddpg.actor_lr=1e-4")
-    args = ap.parse_args(argv)
-    from experiments._setup import set_cpu_devices, setup_jax
+    from experiments._setup import add_distributed_args, distributed, set_cpu_devices, setup_jax
 
+    add_distributed_args(ap)
+    args = ap.parse_args(argv)
     set_cpu_devices()
+    if not distributed(args):
+        return 2
     setup_jax()
+    import jax
+
     import salamander_mjx as sm
 
+    if jax.process_count() > 1:  # every process must name the same run; only DDPG's loop is global
+        if args.out is None and args.resume is None:
+            print("error: --out: needed over several processes (each names the same run directory)",
+                  file=sys.stderr)
+            return 2
+        if args.learner != "ddpg":
+            print(f"error: --learner {args.learner}: one process only (over several processes: ddpg)",
+                  file=sys.stderr)
+            return 2
     try:
         if args.learner != "ddpg":  # an unknown name is refused (ValueError) before anything computes
             if args.seeds is not None or args.resume:
@@ -68,6 +85,14 @@ def main(argv=None) -> int:
             cfg = sm.load_config(args.config, args.overrides)
             out = args.out or f"runs/{pathlib.Path(args.config).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
             result = sm.trainer.train(cfg, out, progress=not args.no_progress)
+    except jax.errors.JaxRuntimeError as e:  # over several processes: another one died (a ValueError)
+        from experiments._setup import peer_failed
+        from salamander_mjx.rundir import RunDir
+
+        run = args.resume or args.out
+        latest = RunDir(run).latest_checkpoint() if run else None
+        peer_failed(e, f"checkpoint {latest} intact; resume with --resume {run}" if latest else "")
+        raise
     except ValueError as e:  # ConfigError, an incompatible or corrupt checkpoint, bad sizes
         print(f"error: {e}", file=sys.stderr)
         return 2

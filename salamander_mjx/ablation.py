@@ -7,9 +7,10 @@
 
 Each entry of `FIELDS` is one difference between the default config and `configs/paper.yaml`: a
 field, or a group of fields that only mean something together (the OU noise's mean, rate and
-volatilities). The paper's values are read from `configs/paper.yaml` when a config is made, so the
-ablation cannot drift from the preset. A run of the ablation is the default run with that one
-difference; `experiments.ablate` trains it over >= 3 seeds and writes the table (docs/ablation.md).
+volatility on the other parameters). The paper's values are read from `configs/paper.yaml` when a
+config is made, so the ablation cannot drift from the preset. A run of the ablation is the
+default run with that one difference; `experiments.ablate` trains it over >= 3 seeds and writes
+the table (docs/ablation.md).
 
 `control_step` is the one difference that changes what an env step is (0.1 s instead of 1 s), so
 its run keeps the default's budget in simulated time, physics substeps and gradient updates: 10x
@@ -48,8 +49,9 @@ FIELDS: dict[str, Field] = {
     "batch": Field(("ddpg.batch_size",), "minibatch of each update"),
     "critics": Field(("ddpg.critics",), "one critic (DDPG) instead of a clipped pair"),
     "noise": Field(
-        ("ddpg.noise_mu", "ddpg.noise_beta", "ddpg.noise_sigma", "ddpg.noise_sigma_other"),
-        "the paper's OU noise: mean 0.3 and rate 0.5 /s on the drive, none on the other 25",
+        ("ddpg.noise_mu", "ddpg.noise_beta", "ddpg.noise_sigma_other"),
+        "the paper's OU noise: mean 0.3 and rate 0.5 /s on the drive (its sigma 0.1 is the default's),"
+        " none on the other 25",
     ),
     "anchor": Field(("ddpg.anchor_weight",), "no anchor to the pre-trained actor"),
     "warmup": Field(("ddpg.critic_warmup_updates",), "no critic-only updates before the actor's"),

@@ -50,11 +50,51 @@ def shard_envs(tree, sharding: NamedSharding | None = None):
 
 
 def place(tree, sharding):
-    """`jax.device_put(tree, sharding)`; over several processes, from host copies of the leaves
-    (each process holds the same values and keeps the shards of its own devices)."""
-    if jax.process_count() > 1:
-        tree = jax.tree.map(np.asarray, tree)
-    return jax.device_put(tree, sharding)
+    """`jax.device_put(tree, sharding)` (`sharding`: one for every leaf, or a pytree of them).
+
+    Over several processes each leaf that lives in this process only (a host array, or a result
+    of this process's own devices) becomes a global array from its host copy, each process
+    keeping the shards of its own devices (`jax.make_array_from_callback`: no collective; every
+    process holds the same values, computed by the same program from the same seed); a leaf
+    already spread over the processes (a global program's result) is resharded by JAX.
+    (`jax.device_put` of a host value there checks that every process holds the same value with
+    a collective per leaf: 196 of them for a training state, and a process that arrives 30 s
+    after the others fails gloo's connection deadline.)"""
+    if jax.process_count() == 1:
+        return jax.device_put(tree, sharding)
+    if isinstance(sharding, jax.sharding.Sharding):
+        sharding = jax.tree.map(lambda _: sharding, tree)
+    return jax.tree.map(_place_leaf, tree, sharding)
+
+
+def _place_leaf(x, sharding):
+    if isinstance(x, jax.Array) and not x.is_fully_addressable:
+        return jax.device_put(x, sharding)
+    x = np.asarray(x)
+    return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+
+def barrier(name: str, timeout_s: float = 900.0) -> None:
+    """Wait until every process reaches barrier `name` (at most `timeout_s`); nothing in one
+    process. Through the distributed runtime's coordination service, not a device collective:
+    processes that reach their first collective far apart (one compiled from the cache, another
+    did not) would fail gloo's 30 s connection deadline there."""
+    if jax.process_count() == 1:
+        return
+    from jax._src import distributed  # the runtime's client: jax has no public barrier with a timeout
+
+    distributed.global_state.client.wait_at_barrier(name, int(timeout_s * 1000))
+
+
+def any_process(flag: bool) -> bool:
+    """Whether `flag` is set in any process (a collective: every process must call it at the same
+    point); `flag` itself in one process. Lets one process's SIGTERM stop all of them at the same
+    chunk instead of leaving the others waiting in the next chunk's collectives."""
+    if jax.process_count() == 1:
+        return bool(flag)
+    from jax.experimental import multihost_utils
+
+    return bool(np.asarray(multihost_utils.process_allgather(np.array([bool(flag)]))).any())
 
 
 def replicated(tree):

@@ -65,10 +65,13 @@ def load_json(path):
 class RunDir:
     """The files of one run directory (see the module docstring)."""
 
-    def __init__(self, path):
+    def __init__(self, path, writes: bool = True):
+        """writes=False: a reader of the run (every save and append is skipped, the checks still
+        run): the processes other than process 0 of a run over several processes."""
         self.path = pathlib.Path(path)
         self.checkpoints = self.path / "checkpoints"
         self.plots = self.path / "plots"
+        self.writes = writes
 
     def create(self, config: dict) -> None:
         """Start a new run here: refuses a directory that already holds checkpoints."""
@@ -76,6 +79,8 @@ class RunDir:
             raise ValueError(
                 f"run directory {self.path} already has checkpoints: resume it or use another one"
             )
+        if not self.writes:
+            return
         self.plots.mkdir(parents=True, exist_ok=True)
         _atomic_text(self.path / "config.yaml", yaml.safe_dump(config, sort_keys=False))
 
@@ -90,6 +95,8 @@ class RunDir:
     # ----- logs ---------------------------------------------------------------------------
     def append_metrics(self, row: dict) -> None:
         """One line per chunk; a figure not measured in that chunk is NaN (Python's json reads it)."""
+        if not self.writes:
+            return
         with open(self.path / "metrics.jsonl", "a") as f:
             f.write(json.dumps(row) + "\n")
             f.flush()
@@ -103,10 +110,14 @@ class RunDir:
         return json.loads(p.read_text()) if p.is_file() else []
 
     def save_episodes(self, episodes: list[dict]) -> None:
+        if not self.writes:
+            return
         _atomic_text(self.path / "episodes.json", json.dumps(episodes))
 
     def truncate(self, chunk: int) -> None:
         """Drop metric rows and episodes logged after `chunk` (a resume recomputes them)."""
+        if not self.writes:
+            return
         rows = [r for r in self.metrics() if r["chunk"] <= chunk]
         _atomic_text(self.path / "metrics.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
         if (self.path / "episodes.json").is_file():
@@ -117,6 +128,8 @@ class RunDir:
         return json.loads(p.read_text()) if p.is_file() else None
 
     def save_pretrain_loss(self, losses) -> None:
+        if not self.writes:
+            return
         _atomic_text(self.path / "pretrain_loss.json", json.dumps([float(x) for x in np.asarray(losses)]))
 
     def startup(self) -> dict | None:
@@ -124,6 +137,8 @@ class RunDir:
         return json.loads(p.read_text()) if p.is_file() else None
 
     def save_startup(self, phases: dict) -> None:
+        if not self.writes:
+            return
         _atomic_text(self.path / "startup.json", json.dumps(_json_safe(phases), indent=1))
 
     def eval(self) -> dict | None:
@@ -131,10 +146,18 @@ class RunDir:
         return json.loads(p.read_text()) if p.is_file() else None
 
     def save_eval(self, result: dict) -> None:
+        if not self.writes:
+            return
         _atomic_text(self.path / "eval.json", json.dumps(_json_safe(result), indent=1))
 
     # ----- checkpoints --------------------------------------------------------------------
-    def save_checkpoint(self, chunk: int, state, config: dict, meta: dict | None = None) -> pathlib.Path:
+    def save_checkpoint(
+        self, chunk: int, state, config: dict, meta: dict | None = None
+    ) -> pathlib.Path | None:
+        """Write checkpoint `chunk` of `state` (host arrays, or arrays this process can read);
+        None for a reader."""
+        if not self.writes:
+            return None
         return checkpoint.save(self.checkpoints, chunk, state, config, meta)
 
     def latest_checkpoint(self) -> pathlib.Path | None:

@@ -1,6 +1,7 @@
 """Several processes, one program (JAX's distributed runtime, docs/scale-out.md): the launch flags'
-errors in this process; a sweep and a run's evaluation over 2 processes x 1 CPU device against
-1 process x 2 devices (slow: each process compiles the rollout)."""
+errors in this process; a sweep, a run's evaluation and a smoke training over 2 processes x 1 CPU
+device against 1 process x 2 devices, and a training whose other process dies (slow: each process
+compiles the rollout)."""
 
 import csv
 import io
@@ -22,14 +23,18 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _launch(module: str, *args, processes: int = 2, timeout: int = 900) -> list[subprocess.CompletedProcess]:
+def _launch(
+    module: str, *args, processes: int = 2, timeout: int = 900, env_of: dict | None = None
+) -> list[subprocess.CompletedProcess]:
     """`python -m module args` as `processes` processes of one run on localhost (1 CPU device each),
-    coordinated by process 0; returns their completed processes in process order."""
+    coordinated by process 0 (`env_of`: {process: extra environment}); returns their completed
+    processes in process order."""
     port = _free_port()
     procs = []
     for i in range(processes):
         env = dict(
             os.environ,
+            **(env_of or {}).get(i, {}),
             SALAMANDER_CPU_DEVICES="1",
             SALAMANDER_COORDINATOR=f"127.0.0.1:{port}",
             SALAMANDER_NUM_PROCESSES=str(processes),
@@ -112,3 +117,65 @@ def test_evaluation_over_two_processes_gives_the_one_process_outcomes(smoke_run,
     a = json.loads((tmp_path / "two.json").read_text())
     b = json.loads((tmp_path / "one.json").read_text())
     assert a["policies"] == b["policies"] and a["success_rate"] == b["success_rate"]
+
+
+_TIMING = ("wall_s", "elapsed_s", "env_steps_per_s", "curve_s")
+
+
+def _rows(run) -> list[dict]:
+    """metrics.jsonl without the wall-clock columns."""
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    return [{k: v for k, v in json.loads(x).items() if k not in _TIMING} for x in lines if x.strip()]
+
+
+@pytest.mark.slow  # three trainings: 2 x 2 processes (killed, resumed), 1 process x 2 devices
+def test_training_over_two_processes_resumes_after_both_die_and_equals_one_process(tmp_path):
+    """A smoke training over 2 processes x 1 device whose processes both die (SIGKILL after chunk 3;
+    the checkpoint of chunk 2 saved), resumed over 2 processes: one run directory, written by
+    process 0, whose every metrics row (the first batched step's included), episodes, final
+    checkpoint and eval.json equal those of 1 process x 2 devices bitwise. The same global program
+    on the same 2 devices: the env batch and the minibatch are sharded over them, the replay and
+    the networks replicated (docs/scale-out.md)."""
+    run = tmp_path / "two"
+    fault = {"SALAMANDER_FAULT_AFTER_CHUNK": "3"}
+    died = _launch("experiments.train", "--config", "smoke", "--out", run, "--no-progress",
+                   env_of={0: fault, 1: fault})
+    assert all(p.returncode == -9 for p in died), [p.stderr[-2000:] for p in died]
+    assert (run / "checkpoints" / "LATEST").read_text().strip() == "ckpt_00000002"
+    resumed = _launch("experiments.train", "--resume", run, "--no-progress")
+    for i, p in enumerate(resumed):
+        assert p.returncode == 0, f"process {i}: {p.stderr[-3000:]}"
+    assert "resumed" in resumed[0].stdout and "eval:" in resumed[0].stdout
+    assert resumed[1].stdout.strip() == ""  # process 1 computes, writes and logs nothing
+    one = _one_process("experiments.train", "--config", "smoke", "--out", tmp_path / "one", "--no-progress")
+    assert one.returncode == 0, one.stderr[-3000:]
+    assert _rows(run) == _rows(tmp_path / "one") and len(_rows(run)) == 6
+    for name in ("episodes.json", "pretrain_loss.json"):
+        assert (run / name).read_text() == (tmp_path / "one" / name).read_text()
+    a, b = (json.loads((d / "eval.json").read_text()) for d in (run, tmp_path / "one"))
+    assert a["policies"] == b["policies"] and a["success_rate"] == b["success_rate"]
+    import numpy as np
+
+    ca, cb = (np.load(d / "checkpoints" / "ckpt_00000006.npz") for d in (run, tmp_path / "one"))
+    assert sorted(ca.files) == sorted(cb.files)
+    assert all(np.array_equal(ca[k], cb[k]) for k in ca.files)
+
+
+@pytest.mark.slow  # one two-process training, cut short
+def test_a_training_whose_other_process_dies_ends_with_one_line_and_keeps_its_checkpoint(tmp_path):
+    """Process 1 of a 2-process smoke training dies (SIGKILL after chunk 3); process 0 fails its
+    next collective and ends with exit 1 and one `error:` line naming the cause and the intact
+    checkpoint (chunk 2), without waiting for the runtime's heartbeat timeout and its abort."""
+    run = tmp_path / "run"
+    p0, p1 = _launch("experiments.train", "--config", "smoke", "--out", run, "--no-progress",
+                     env_of={1: {"SALAMANDER_FAULT_AFTER_CHUNK": "3"}})
+    assert p1.returncode == -9, p1.stderr[-2000:]
+    errors = [x for x in p0.stderr.splitlines() if x.startswith("error:")]
+    assert p0.returncode == 1 and len(errors) == 1, p0.stderr[-3000:]
+    assert "process 0 of 2: another process of this run stopped" in errors[0]
+    assert "ckpt_00000002.npz intact; resume with --resume" in errors[0]
+    assert "Check failure stack trace" not in p0.stderr  # not the runtime's abort
+    assert (run / "checkpoints" / "LATEST").read_text().strip() == "ckpt_00000002"
+    from salamander_mjx import checkpoint
+
+    assert checkpoint.latest(run / "checkpoints").name == "ckpt_00000002.npz"

@@ -318,8 +318,9 @@ def shardings(ts: TrainState):
 def place(ts: TrainState) -> TrainState:
     """Commit the state to the devices (`shardings`). Applied to every chunk's input so that its
     placement, and so the compiled chunk, never changes between calls (an uncommitted input
-    compiles a second executable)."""
-    return jax.device_put(ts, shardings(ts))
+    compiles a second executable). Over several processes, from host copies where a leaf is
+    still this process's own (`parallel.place`)."""
+    return parallel.place(ts, shardings(ts))
 
 
 def abstract(ts: TrainState):

@@ -177,8 +177,13 @@ def train(
       ConfigError: a bad config, or a resume whose config differs from the run's.
       ValueError: an incompatible or corrupt checkpoint, num_envs not divisible by the devices.
     """
+    from salamander_mjx import runtime
+
     t_launch = time.time()
-    run = RunDir(out_dir)
+    writer = runtime.is_writer()  # over several processes, process 0 writes, logs and plots
+    run = RunDir(out_dir, writes=writer)
+    if not writer:
+        progress, log = False, _silent
     if resume:
         saved = C.from_dict(run.config())
         if cfg is not None and C.to_dict(cfg) != C.to_dict(saved):
@@ -193,11 +198,15 @@ def train(
         return _train(cfg, run, resume, progress, log, stop, t_launch)
 
 
+def _silent(*args, **kwargs) -> None:  # noqa: ARG001
+    """The log of a process that does not write (`runtime.is_writer`)."""
+
+
 def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, t_launch: float):
     import jax
     import jax.numpy as jnp
 
-    from salamander_mjx import plots, rollout
+    from salamander_mjx import parallel, plots, rollout
     from salamander_mjx.learners.ddpg import networks
     from salamander_mjx.learners.ddpg import train as T
 
@@ -267,6 +276,7 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
         )
     ts = jax.block_until_ready(T.place(ts))
     phase["pretrain_wait_s"] = time.time() - t0
+    parallel.barrier(f"train-ready-{run.path.name}-{start_chunk}")  # several processes: start together
     ready_s = time.time() - t_launch
     run.save_startup(
         {"ready_s": ready_s, "train_chunk_compile_s": phase["trace_s"] + phase["compile_s"], **phase}
@@ -277,7 +287,11 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
         f"after the call ({', '.join(f'{k} {v:.1f}' for k, v in phase.items())})"
     )
 
-    writer = tensorboard(run)
+    writer = tensorboard(run) if run.writes else None
+    # Over several processes a result spread over them is gathered to every process's host
+    # (`parallel.to_host`, a collective); in one process the leaves are read as they are.
+    many = jax.process_count() > 1
+    host = (lambda tree: jax.tree.map(parallel.to_host, tree)) if many else (lambda tree: tree)
     episodes = run.episodes()
     prev = run.metrics()
     rows_so_far = list(prev) if resume else []  # critic_health's reward range covers the whole run
@@ -286,19 +300,19 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
     t_loop = t_launch  # elapsed_s: wall time since the launch (plus the run's time before a resume)
     steps_per_chunk = cfg.train.num_envs * cfg.train.steps_per_chunk
     bar = progress_bar(progress, cfg.train.total_env_steps, start_chunk * steps_per_chunk)
+    env_steps, updates = (int(x) for x in host((ts.env_steps, ts.updates)))
     first_step_s = None
     chunk = start_chunk
     try:
         while chunk < n_chunks:
             t0 = time.time()
             ts, stats = chunk_fn(T.place(ts))
-            stats = jax.tree.map(np.asarray, stats)
+            stats = jax.tree.map(np.asarray, host(stats))
             chunk += 1
             if first_step_s is None:
                 first_step_s = time.time() - t_launch
-            row = summarize(
-                stats, chunk, int(ts.env_steps) * cfg.train.num_envs, int(ts.updates), time.time() - t0
-            )
+            env_steps, updates = (int(x) for x in host((ts.env_steps, ts.updates)))
+            row = summarize(stats, chunk, env_steps * cfg.train.num_envs, updates, time.time() - t0)
             row["elapsed_s"] = elapsed0 + time.time() - t_loop
             rows_so_far.append(row)
             row.update(critic_health(rows_so_far, cfg.ddpg.gamma))
@@ -310,7 +324,7 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
                     f"over-estimate the returns collected by {row['critic_error']:+.2f} (tolerated: "
                     f"{row['critic_tolerance']:.2f}; metrics.jsonl: critic_diverging)"
                 )
-            row.update(_curve_point(cfg, env, ts, chunk, n_chunks))
+            row.update(_curve_point(cfg, env, host(ts.ddpg.actor), chunk, n_chunks))
             episodes.extend(finished_episodes(stats, chunk))
             run.append_metrics(row)
             if writer is not None:
@@ -326,10 +340,11 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
                 )
             if os.environ.get(FAULT_ENV) == str(chunk):
                 os.kill(os.getpid(), signal.SIGKILL)
-            if chunk % cfg.train.checkpoint_every == 0 or chunk == n_chunks or stop.requested:
-                run.save_checkpoint(chunk, ts, cfg_dict, {"env_steps": row["env_steps"]})
+            stopping = parallel.any_process(stop.requested)  # every process stops at the same chunk
+            if chunk % cfg.train.checkpoint_every == 0 or chunk == n_chunks or stopping:
+                run.save_checkpoint(chunk, host(ts), cfg_dict, {"env_steps": row["env_steps"]})
                 run.save_episodes(episodes)
-            if stop.requested:
+            if stopping:
                 log(f"stop requested: saved checkpoint at chunk {chunk}; resume with --resume {run.path}")
                 return None
     finally:
@@ -339,7 +354,8 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
             writer.close()
 
     t_eval = time.time()
-    ev, base, oracle, pre = final_evaluation(cfg, ts.ddpg.actor, env, pretrained=ts.ddpg.anchor)
+    actor, anchor = host((ts.ddpg.actor, ts.ddpg.anchor))
+    ev, base, oracle, pre = final_evaluation(cfg, actor, env, pretrained=anchor)
     eval_s = time.time() - t_eval
     result = eval_report(
         cfg,
@@ -348,8 +364,8 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
         oracle=oracle,
         pretrained=pre,
         extra={
-            "env_steps": int(ts.env_steps) * cfg.train.num_envs,
-            "updates": int(ts.updates),
+            "env_steps": env_steps * cfg.train.num_envs,
+            "updates": updates,
             "wall_time_s": time.time() - t_launch,
             "time_to_first_chunk_s": first_step_s,
             "ready_s": ready_s,
@@ -360,7 +376,8 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
         },
     )
     run.save_eval(result)
-    plots.save_training_figures(run.plots, losses, episodes, ev, base, cfg, metrics=run.metrics())
+    if run.writes:
+        plots.save_training_figures(run.plots, losses, episodes, ev, base, cfg, metrics=run.metrics())
     log(
         f"eval: success_rate {result['success_rate']:.2f} "
         f"+- {result['success_se']:.2f} (PAPER_GROUND {result['baseline_success_rate']:.2f}, best fixed "
@@ -389,7 +406,7 @@ def reevaluate(run_dir, episodes: int | None = None) -> dict:
     return eval_report(cfg, ev, base, oracle=oracle, pretrained=pre, extra={})
 
 
-def _curve_point(cfg: C.Config, env, ts, chunk: int, n_chunks: int) -> dict:
+def _curve_point(cfg: C.Config, env, actor, chunk: int, n_chunks: int) -> dict:
     """The learning curve's small evaluation after `chunk` (every `train.curve_every` chunks and
     after the last; NaN otherwise): the deterministic actor on the first `train.curve_episodes`
     eval starts (the same every time). Reads the weights only; the training state is unchanged."""
@@ -405,7 +422,7 @@ def _curve_point(cfg: C.Config, env, ts, chunk: int, n_chunks: int) -> dict:
         }
     t0 = time.time()
     n = cfg.train.curve_episodes
-    cv = evaluation.evaluate(cfg, policy.actor(ts.ddpg.actor), n, env=env)
+    cv = evaluation.evaluate(cfg, policy.actor(actor), n, env=env)
     return {
         "curve_success_rate": cv["success_rate"],
         "curve_success_se": evaluation.binomial_se(cv["success_rate"], n),
@@ -466,8 +483,11 @@ def train_seeds(cfg: C.Config, out_dir, seeds, progress: bool = True, log=print)
             return None
         evals[s] = result
     summary = seeds_summary(evals)
-    rundir.save_json(out / "summary.json", summary)
-    plots.save({"summary.png": plots.seeds_success(summary)}, out)
+    from salamander_mjx import runtime
+
+    if runtime.is_writer():
+        rundir.save_json(out / "summary.json", summary)
+        plots.save({"summary.png": plots.seeds_success(summary)}, out)
     sr = summary["success_rate"]
     log(
         f"{len(seeds)} seeds: success_rate mean {sr['mean']:.2f} (min {sr['min']:.2f}, max {sr['max']:.2f}); "

@@ -1,0 +1,100 @@
+"""The ablation of the defaults against the paper (salamander_mjx/ablation.py, experiments/ablate.py):
+every row is a valid config that differs from the default exactly in its fields, whose values are
+configs/paper.yaml's; the table reads runs as they are; bad rows are refused in one line."""
+
+import json
+
+import pytest
+
+from salamander_mjx import ablation
+from salamander_mjx import config as C
+
+
+def _flat(cfg) -> dict:
+    data = C.to_dict(cfg)
+    return {f"{s}.{k}": v for s, sec in data.items() if isinstance(sec, dict) for k, v in sec.items()}
+
+
+@pytest.mark.parametrize("name", list(ablation.FIELDS))
+def test_each_row_is_the_default_with_the_papers_values_of_its_fields(name):
+    default, paper = _flat(C.load_config("default")), _flat(C.load_config("paper"))
+    row = _flat(ablation.config_for(name))
+    changed = {k for k in row if row[k] != default[k]}
+    field = ablation.FIELDS[name]
+    assert all(row[k] == paper[k] for k in field.keys)
+    assert set(field.keys) <= changed  # each key really differs from the default
+    budget = {"train.total_env_steps", "train.steps_per_chunk", "ddpg.warmup_steps", "ddpg.updates_per_step"}
+    assert changed - set(field.keys) == (budget if field.rescale else set())
+
+
+def test_the_control_step_row_keeps_the_defaults_simulated_time_and_updates():
+    d, c = C.load_config("default"), ablation.config_for("control_step")
+    k = round(d.sim.ctrl_dt / c.sim.ctrl_dt)
+    assert k == 10 and c.n_substeps * k == d.n_substeps
+    assert c.train.total_env_steps * c.sim.ctrl_dt == pytest.approx(d.train.total_env_steps * d.sim.ctrl_dt)
+    assert c.train.steps_per_chunk * c.sim.ctrl_dt == pytest.approx(d.train.steps_per_chunk * d.sim.ctrl_dt)
+    assert c.ddpg.warmup_steps * c.sim.ctrl_dt == pytest.approx(d.ddpg.warmup_steps * d.sim.ctrl_dt)
+    updates = lambda cfg: cfg.ddpg.updates_per_step * cfg.train.total_env_steps / cfg.train.num_envs  # noqa: E731
+    assert abs(updates(c) / updates(d) - 1) < 0.02
+
+
+def test_unknown_row_is_refused_naming_the_allowed_ones():
+    with pytest.raises(C.ConfigError, match="'speed': unknown; expected one of default, reward"):
+        ablation.overrides("speed")
+
+
+def _eval(success, drive_mud, flagged=None):
+    names = ["drive", "other"]
+    return {
+        "success_rate": success, "success_se": (success * (1 - success) / 128) ** 0.5, "eval_episodes": 128,
+        "baseline_success_rate": 0.0, "pretrained_success_rate": 0.0, "param_names": names,
+        "mean_params_mud": [drive_mud, 1.0], "mean_params_ground": [3.2, 1.0], "flipped_rate": 0.0,
+        "critic_diverging_chunks": flagged, "wall_time_s": 600.0,
+    }
+
+
+def test_a_row_reports_spread_collapse_and_critic_flags_from_its_runs():
+    curve = [{"curve_success_rate": float("nan")}, {"curve_success_rate": 1.0}]
+    runs = {
+        0: ablation.run_figures(_eval(0.5, 2.0), curve),  # 0.5 < best 1.0 - 0.1: collapsed
+        1: ablation.run_figures(_eval(0.95, 2.2, flagged=[7, 8]), curve),
+        2: ablation.run_figures(_eval(1.0, 2.4), []),
+    }
+    r = ablation.row("gamma", runs)
+    assert r["success_min"] == 0.5 and r["success_max"] == 1.0
+    assert r["success_mean"] == pytest.approx((0.5 + 0.95 + 1.0) / 3)
+    assert r["collapsed_seeds"] == 1 and r["flagged_seeds"] == 1
+    assert r["drive_mud_mean"] == pytest.approx(2.2)
+    ref = ablation.row("default", {0: ablation.run_figures(_eval(1.0, 2.0), [])})
+    text = ablation.markdown([ref, r], 3, "abc1234", "python -m experiments.ablate", ["tau seed 0"])
+    line = next(x for x in text.splitlines() if x.startswith("| gamma"))
+    assert "gamma 0.9" in line and "gamma 0.99" in line and "-0.18" in line and "1/3" in line
+    assert "| default (1 of 3 seeds)" in text
+    assert "Not finished when this page was written: tau seed 0" in text
+
+
+def test_report_only_reads_runs_and_writes_the_table(tmp_path):
+    from experiments import ablate
+    from salamander_mjx.rundir import RunDir
+
+    run = RunDir(tmp_path / "runs" / "default" / "seed-0")
+    run.create(C.to_dict(ablation.config_for("default")))
+    run.save_eval(_eval(0.9, 2.0))
+    run.append_metrics({"chunk": 1, "curve_success_rate": 0.9})
+    doc = tmp_path / "ablation.md"
+    rc = ablate.main(["--out", str(tmp_path / "runs"), "--doc", str(doc), "--seeds", "0", "--report-only"])
+    assert rc == 0
+    assert "| default | | | 0: 0.90 (0.03) |" in doc.read_text().replace("|  |  |", "| | |")
+    data = json.loads((tmp_path / "runs" / "ablation.json").read_text())
+    assert data["rows"][0]["success_mean"] == 0.9 and data["rows"][1]["seeds"] == []
+
+
+def test_bad_rows_or_seeds_get_one_error_line(capsys):
+    from experiments import ablate
+
+    assert ablate.main(["--rows", "default,speed", "--report-only"]) == 2
+    err = capsys.readouterr().err
+    assert "--rows: 'speed' is not a row; allowed: default, reward" in err
+    assert len(err.strip().splitlines()) == 1
+    assert ablate.main(["--seeds", "0,0", "--report-only"]) == 2
+    assert "expected distinct items" in capsys.readouterr().err
