@@ -9,6 +9,7 @@ __all__ = [
     "distributed",
     "is_writer",
     "peer_failed",
+    "peer_failure",
     "set_cpu_devices",
     "setup_jax",
 ]
@@ -41,14 +42,25 @@ def distributed(args) -> bool:
     return True
 
 
+def peer_failure(error: Exception) -> bool:
+    """Whether `error` is a collective that failed because another process of this run died: over
+    several processes, a `JaxRuntimeError` or gloo's failure (which jaxlib raises as a ValueError
+    for gloo's UNKNOWN status: "Gloo AllGather failed: ... Connection closed by peer")."""
+    import jax
+
+    if jax.process_count() == 1:
+        return False
+    return isinstance(error, jax.errors.JaxRuntimeError) or "Gloo" in str(error)
+
+
 def peer_failed(error: Exception, saved: str = "") -> None:
     """End this process of a run over several processes after a collective failed because another
-    process died (JAX raises `JaxRuntimeError`, e.g. "Gloo all-reduce failed: Connection closed by
-    peer"): one `error:` line naming this process, the cause and what is saved, then exit 1 at
-    once. Exiting normally would wait in the runtime's shutdown barrier for the dead process until
-    the heartbeat timeout and then abort with a page of C++ log. Files are already complete: every
-    run file is written atomically or appended and flushed. Does nothing (returns) in one process,
-    where the error is the caller's to raise."""
+    process died (`peer_failure`, e.g. "Gloo all-reduce failed: Connection closed by peer"): one
+    `error:` line naming this process, the cause and what is saved, then exit 1 at once. Exiting
+    normally would wait in the runtime's shutdown barrier for the dead process until the heartbeat
+    timeout and then abort with a page of C++ log. Files are already complete: every run file is
+    written atomically or appended and flushed. Does nothing (returns) in one process, where the
+    error is the caller's to raise."""
     import os
     import sys
 

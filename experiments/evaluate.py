@@ -55,13 +55,14 @@ def main(argv=None) -> int:
 
     try:
         result = sm.trainer.reevaluate(args.run, args.episodes)
-    except jax.errors.JaxRuntimeError as e:  # over several processes: another one died
-        from experiments._setup import peer_failed
+    except (jax.errors.JaxRuntimeError, ValueError) as e:
+        from experiments._setup import peer_failed, peer_failure
 
-        peer_failed(e, "nothing written")
-        raise
-    except ValueError as e:  # not a run directory, no checkpoint, a bad config
-        print(f"error: {e}", file=sys.stderr)
+        if peer_failure(e):  # over several processes: another one died
+            peer_failed(e, "nothing written")
+        if not isinstance(e, ValueError):
+            raise
+        print(f"error: {e}", file=sys.stderr)  # not a run directory, no checkpoint, a bad config
         return 2
     if not is_writer():
         return 0

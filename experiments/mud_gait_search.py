@@ -36,7 +36,14 @@ import time
 
 import numpy as np
 
-from experiments._setup import cli_config, set_cpu_devices, setup_jax
+from experiments._setup import (
+    add_distributed_args,
+    cli_config,
+    distributed,
+    is_writer,
+    set_cpu_devices,
+    setup_jax,
+)
 
 
 def main(argv=None) -> int:
@@ -71,11 +78,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="results/mud_gait_search")
     ap.add_argument("overrides", nargs="*")
+    add_distributed_args(ap)
     args = ap.parse_args(argv)
     cfg = cli_config(args.config, args.overrides)
     if cfg is None:
         return 2
     set_cpu_devices()
+    if not distributed(args):
+        return 2
     setup_jax()
     import salamander_mjx as sm
     from salamander_mjx import cpg, parallel, policy
@@ -123,6 +133,8 @@ def main(argv=None) -> int:
     )
     r2, p2, t2 = run(rows, cfg.seed + 1)
     wall = time.time() - t0
+    if not is_writer():  # over several processes: process 0 writes and prints
+        return 0
     K, R = args.top, args.repeats
     ref_success = [float(r2[K * R + i * R : K * R + (i + 1) * R].mean()) for i in range(len(refs))]
     res = {
@@ -210,6 +222,8 @@ def _sensitivity(args, cfg, run, a_ground) -> int:
     t0 = time.time()
     reached, progress, _ = run(np.repeat(np.stack(gaits), R, 0).astype(np.float32), cfg.seed)
     wall = time.time() - t0
+    if not is_writer():
+        return 0
     rate = reached.reshape(-1, R).mean(1)
     prog = progress.reshape(-1, R).mean(1)
     res = {
@@ -261,6 +275,8 @@ def _drives(args, cfg) -> int:
     t0 = time.time()
     results = sm.evaluate(cfg, gaits, args.repeats)
     wall = time.time() - t0
+    if not is_writer():
+        return 0
     rows = [
         {
             "gait": n,

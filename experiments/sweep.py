@@ -29,6 +29,7 @@ from experiments._setup import (
     distributed,
     is_writer,
     peer_failed,
+    peer_failure,
     set_cpu_devices,
     setup_jax,
 )
@@ -98,8 +99,9 @@ def main(argv=None) -> int:
 
     try:
         df = sm.sweep(cfg, ctrl, args.duration, chunk_size=args.chunk_size, **grid)
-    except jax.errors.JaxRuntimeError as e:  # over several processes: another one died
-        peer_failed(e, "nothing written (a sweep writes its files at the end)")
+    except (jax.errors.JaxRuntimeError, ValueError) as e:
+        if peer_failure(e):  # over several processes: another one died
+            peer_failed(e, "nothing written (a sweep writes its files at the end)")
         raise
     wall = time.time() - t0
     if not is_writer():  # the other processes computed their shards; process 0 writes

@@ -85,16 +85,18 @@ def main(argv=None) -> int:
             cfg = sm.load_config(args.config, args.overrides)
             out = args.out or f"runs/{pathlib.Path(args.config).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
             result = sm.trainer.train(cfg, out, progress=not args.no_progress)
-    except jax.errors.JaxRuntimeError as e:  # over several processes: another one died (a ValueError)
-        from experiments._setup import peer_failed
-        from salamander_mjx.rundir import RunDir
+    except (jax.errors.JaxRuntimeError, ValueError) as e:
+        from experiments._setup import peer_failed, peer_failure
 
-        run = args.resume or args.out
-        latest = RunDir(run).latest_checkpoint() if run else None
-        peer_failed(e, f"checkpoint {latest} intact; resume with --resume {run}" if latest else "")
-        raise
-    except ValueError as e:  # ConfigError, an incompatible or corrupt checkpoint, bad sizes
-        print(f"error: {e}", file=sys.stderr)
+        if peer_failure(e):  # over several processes: another one died
+            from salamander_mjx.rundir import RunDir
+
+            run = args.resume or args.out
+            latest = RunDir(run).latest_checkpoint() if run else None
+            peer_failed(e, f"checkpoint {latest} intact; resume with --resume {run}" if latest else "")
+        if not isinstance(e, ValueError):
+            raise
+        print(f"error: {e}", file=sys.stderr)  # ConfigError, an incompatible or corrupt checkpoint, bad sizes
         return 2
     del result  # eval.json holds it; None when a signal stopped the run (a checkpoint was saved)
     return 0

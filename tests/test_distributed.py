@@ -146,7 +146,8 @@ def test_training_over_two_processes_resumes_after_both_die_and_equals_one_proce
     for i, p in enumerate(resumed):
         assert p.returncode == 0, f"process {i}: {p.stderr[-3000:]}"
     assert "resumed" in resumed[0].stdout and "eval:" in resumed[0].stdout
-    assert resumed[1].stdout.strip() == ""  # process 1 computes, writes and logs nothing
+    # process 1 computes, writes and logs nothing (gloo's own C++ line about its peers aside)
+    assert [x for x in resumed[1].stdout.splitlines() if x.strip() and not x.startswith("[Gloo]")] == []
     one = _one_process("experiments.train", "--config", "smoke", "--out", tmp_path / "one", "--no-progress")
     assert one.returncode == 0, one.stderr[-3000:]
     assert _rows(run) == _rows(tmp_path / "one") and len(_rows(run)) == 6
