@@ -73,15 +73,17 @@ def report(out: pathlib.Path, doc: pathlib.Path, rows: list[str], seeds: list[in
     commits = (load_json(book) or {}).get("commits", {}) if book.is_file() else {}
     table, pending = [], []
     for name in rows:
-        runs = {}
+        runs, missing = {}, []
         for s in seeds:
             run = RunDir(out / name / f"seed-{s}")
             ev = run.eval() if run.is_run() else None
             if ev is None:
-                pending.append(f"{name} seed {s}")
+                missing.append(str(s))
                 continue
             runs[s] = ablation.run_figures(ev, run.metrics())
         table.append(ablation.row(name, runs))
+        if missing:
+            pending.append(f"{name} (seed{'s' if len(missing) > 1 else ''} {', '.join(missing)})")
     data = {"rows": table, "commits": commits, "seeds": seeds}
     save_json(book, data)
     head = _commit()
@@ -125,6 +127,7 @@ def main(argv=None) -> int:
     from salamander_mjx.rundir import RunDir, load_json, save_json
 
     book = out / "ablation.json"
+    code = _commit()  # the code this process runs (HEAD when it started)
     for (name, s), cfg in configs.items():
         path = out / name / f"seed-{s}"
         try:
@@ -141,7 +144,7 @@ def main(argv=None) -> int:
             return 0
         if fresh:
             data = (load_json(book) or {}) if book.is_file() else {}
-            data.setdefault("commits", {})[f"{name}/seed-{s}"] = _commit()
+            data.setdefault("commits", {})[f"{name}/seed-{s}"] = code
             save_json(book, data)
         report(out, doc, rows, seeds, command)
         print(

@@ -66,11 +66,11 @@ def test_a_row_reports_spread_collapse_and_critic_flags_from_its_runs():
     assert r["collapsed_seeds"] == 1 and r["flagged_seeds"] == 1
     assert r["drive_mud_mean"] == pytest.approx(2.2)
     ref = ablation.row("default", {0: ablation.run_figures(_eval(1.0, 2.0), [])})
-    text = ablation.markdown([ref, r], 3, "abc1234", "python -m experiments.ablate", ["tau seed 0"])
+    text = ablation.markdown([ref, r], 3, "abc1234", "python -m experiments.ablate", ["tau (seed 0)"])
     line = next(x for x in text.splitlines() if x.startswith("| gamma"))
     assert "gamma 0.9" in line and "gamma 0.99" in line and "-0.18" in line and "1/3" in line
     assert "| default (1 of 3 seeds)" in text
-    assert "Not finished when this page was written: tau seed 0" in text
+    assert "Not finished when this page was written: tau (seed 0)" in text
 
 
 def test_report_only_reads_runs_and_writes_the_table(tmp_path):
