@@ -5,13 +5,17 @@ from salamander_mjx.runtime import is_writer, set_cpu_devices, setup_distributed
 
 __all__ = [
     "add_distributed_args",
+    "check_processes",
     "cli_config",
+    "command_error",
     "distributed",
     "is_writer",
+    "parse_seeds",
     "peer_failed",
     "peer_failure",
     "set_cpu_devices",
     "setup_jax",
+    "start",
 ]
 
 
@@ -40,6 +44,60 @@ def distributed(args) -> bool:
         print(f"error: {e}", file=sys.stderr)
         return False
     return True
+
+
+def start(args) -> bool:
+    """A computing command's JAX setup: the CPU device count, joining the processes named by
+    `add_distributed_args`' flags (False after one `error:` line on a bad setting), the
+    persistent compilation cache."""
+    set_cpu_devices()
+    if not distributed(args):
+        return False
+    setup_jax()
+    return True
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0,1,2' -> [0, 1, 2]; ConfigError naming --seeds otherwise."""
+    from salamander_mjx.config import ConfigError
+
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"--seeds: {text!r}: expected comma-separated integers, e.g. 0,1,2") from None
+
+
+def check_processes(out, supported: bool = True) -> None:
+    """Over several processes: raise ConfigError unless the command names its output (`out`: every
+    process must write into the same run, and a default name carries each process's launch time)
+    and `supported` (only DDPG's training loop is one global program)."""
+    import jax
+
+    from salamander_mjx.config import ConfigError
+
+    if jax.process_count() == 1:
+        return
+    if out is None:
+        raise ConfigError("--out: needed over several processes (each names the same run directory)")
+    if not supported:
+        raise ConfigError("--learner: one process only (over several processes: ddpg)")
+
+
+def command_error(error: Exception, run=None) -> int:
+    """A command's answer to an error: another process of the run died (`peer_failure`): one line
+    naming `run`'s intact checkpoint and exit 1 (`peer_failed`); a ValueError (a bad config,
+    checkpoint or size): one `error:` line, returns 2; anything else is raised again."""
+    import sys
+
+    if peer_failure(error):
+        from salamander_mjx.rundir import RunDir
+
+        latest = RunDir(run).latest_checkpoint() if run else None
+        peer_failed(error, f"checkpoint {latest} intact; resume with --resume {run}" if latest else "")
+    if not isinstance(error, ValueError):
+        raise error
+    print(f"error: {error}", file=sys.stderr)
+    return 2
 
 
 def peer_failure(error: Exception) -> bool:
