@@ -78,6 +78,14 @@ def setup_distributed(
         process_id=i,
         heartbeat_timeout_seconds=int(heartbeat_timeout_s),
     )
+    # Bring gloo's connections up now, while the processes are in step (initialize returns when all
+    # have joined): gloo sets them up at the first collective and gives up after 30 s, and a
+    # command's first collective otherwise comes after each process compiled its own program
+    # (measured here: a 2-process sweep failed there with "Gloo context initialization failed:
+    # DEADLINE_EXCEEDED" when one process compiled slower). Later programs reuse them.
+    from jax.experimental import multihost_utils
+
+    multihost_utils.sync_global_devices("salamander_mjx: collectives up")
     return jax.process_index()
 
 
