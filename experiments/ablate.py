@@ -29,23 +29,16 @@ import sys
 import time
 
 
+def _git(*args: str) -> str:
+    here = pathlib.Path(__file__).resolve().parent
+    return subprocess.run(["git", *args], capture_output=True, text=True, cwd=here, check=True).stdout.strip()
+
+
 def _commit() -> str:
+    """HEAD's short hash, "+changes" when tracked files differ from it, "unknown" outside git."""
     try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=pathlib.Path(__file__).resolve().parent,
-            check=True,
-        )
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            cwd=pathlib.Path(__file__).resolve().parent,
-            check=True,
-        ).stdout.strip()
-        return out.stdout.strip() + ("+changes" if dirty else "")
+        dirty = _git("status", "--porcelain", "--untracked-files=no")
+        return _git("rev-parse", "--short", "HEAD") + ("+changes" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
