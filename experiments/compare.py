@@ -1,8 +1,7 @@
 """Every learner side by side on one env, one physics and one budget: writes docs/comparison.md.
 
     python -m experiments.compare [--quick] [--out DIR] [--runs DIR] [--ddpg-runs DIR] [--seeds 0,1,2]
-                                  [--episodes N] [--grad-iterations N] [--grad-horizon S]
-                                  [--grad-starts K] [--config NAME] [key=value ...]
+                                  [--episodes N] [--config NAME] [key=value ...]
 
 Rows: every registered learner (`salamander_mjx.learners`, in registry order: DDPG, ours, the
 runs of `python -m experiments.train`; SAC and PPO, Brax's own trainers on `sm.make_env`;
@@ -10,7 +9,8 @@ gradient-based adaptation of the mud gait through MJX; the random drive search b
 the fixed gaits: the best fixed switch, PAPER_GROUND and the Table 1 switch. A learner added to
 the registry gets its row with no edit here. Every learner runs the seeds (>= 3) on the config's
 budget: `train.num_envs` parallel envs for `train.total_env_steps` env steps (the gradient method
-spends what its iterations x starts x horizon cost, counted in the same env steps).
+spends what its iterations x starts x horizon cost, counted in the same env steps; its settings are
+the config's `adapt` section, from `ADAPT_BUDGET` then the overrides, e.g. adapt.iterations=32).
 
 Success: each seed's final policy on the same ceil(--episodes / seeds) starts of the course (at
 least train.curve_episodes), pooled over the seeds, so a learner's row rests on >= --episodes
@@ -41,6 +41,13 @@ from experiments._setup import cli_config, set_cpu_devices, setup_jax
 FIXED = ("best_switch", "paper_ground", "paper_switch")
 TARGET = 0.8
 HALF = 0.5  # the verdict's fallback threshold when no learner reaches TARGET
+ADAPT_BUDGET = {
+    "quick": ("adapt.iterations=2", "adapt.horizon_s=0.3", "adapt.starts=2"),
+    "full": ("adapt.iterations=16", "adapt.horizon_s=3.0", "adapt.starts=4"),
+}
+"""The gradient method's budget in the comparison, applied before the user's overrides (which win):
+16 iterations of 4 starts x 3 s (a few minutes), where `experiments.gradient_adapt` runs the
+config's own `adapt` defaults; --quick: a toy size."""
 
 
 def main(argv=None) -> int:
@@ -51,9 +58,6 @@ def main(argv=None) -> int:
     ap.add_argument("--ddpg-runs", default=None, help="DDPG runs, one seed-K each (default <runs>/ddpg)")
     ap.add_argument("--seeds", default=None, help="seeds of every learner (default 0,1,2; quick 0)")
     ap.add_argument("--episodes", type=int, default=None, help="final eval episodes per seed (default 128)")
-    ap.add_argument("--grad-iterations", type=int, default=None, help="Adam steps (default 16; quick 2)")
-    ap.add_argument("--grad-horizon", type=float, default=None, help="rollout per start [s] (default 3)")
-    ap.add_argument("--grad-starts", type=int, default=None, help="starts per iteration (default 4)")
     ap.add_argument(
         "--train-only",
         default=None,
@@ -61,7 +65,9 @@ def main(argv=None) -> int:
         "separate processes can train different learners at once, the full command then reuses them",
     )
     ap.add_argument("--config", default=None, help="config (default: default; quick: smoke)")
-    ap.add_argument("overrides", nargs="*", help="config overrides, e.g. terrain.mud_friction=0.3")
+    ap.add_argument(
+        "overrides", nargs="*", help="config overrides, e.g. terrain.mud_friction=0.3 adapt.iterations=32"
+    )
     args = ap.parse_args(argv)
     args.argv = list(argv if argv is not None else sys.argv[1:])
     args.seeds = args.seeds or ("0" if args.quick else "0,1,2")
@@ -85,27 +91,12 @@ def main(argv=None) -> int:
         ap.error(f"--train-only: {bad[0]!r} is not a learner; allowed {', '.join(learners.names())}")
     args.train_only = only
     name = args.config or ("smoke" if args.quick else "default")
-    overrides = args.overrides
+    overrides = [*ADAPT_BUDGET["quick" if args.quick else "full"], *args.overrides]
     cfg = cli_config(name, overrides)
     grad_cfg = cli_config(name, [*DIFFERENTIABLE, *overrides])
     if cfg is None or grad_cfg is None:
         return 2
-    from salamander_mjx import adaptation
-
-    try:
-        acfg = adaptation.AdaptConfig(
-            iterations=_default(args.grad_iterations, 2 if args.quick else 16),
-            horizon_s=_default(args.grad_horizon, 0.3 if args.quick else 3.0),
-            starts=_default(args.grad_starts, 2 if args.quick else 4),
-        )
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return run(args, cfg, grad_cfg, acfg, seeds, episodes)
-
-
-def _default(value, default):
-    return default if value is None else value
+    return run(args, cfg, grad_cfg, seeds, episodes)
 
 
 def _first_at(points: list[dict], key: str, target: float = TARGET) -> float | None:
@@ -116,7 +107,7 @@ def _first_at(points: list[dict], key: str, target: float = TARGET) -> float | N
     return None
 
 
-def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
+def run(args, cfg, grad_cfg, seeds, episodes: int) -> int:
     from salamander_mjx import learners as L
     from salamander_mjx import plots, rundir
 
@@ -127,7 +118,7 @@ def run(args, cfg, grad_cfg, acfg, seeds, episodes: int) -> int:
     runs = pathlib.Path(args.runs or ("runs/compare-quick" if args.quick else "runs/compare"))
     ddpg_dir = pathlib.Path(args.ddpg_runs) if args.ddpg_runs else runs / "ddpg"
     names = L.names()
-    made = {n: L.make(n, cfg, **_learner_settings(n, acfg, grad_cfg)) for n in names}
+    made = {n: L.make(n, cfg, **_learner_settings(n, grad_cfg)) for n in names}
     dirs = {n: [(ddpg_dir if n == "ddpg" else runs / n) / f"seed-{s}" for s in seeds] for n in names}
     stopped = _train(args, made, dirs, seeds)
     if stopped is not None:
@@ -227,7 +218,7 @@ def _evaluate_learners(cfg, made: dict, dirs: dict, episodes: int, res_dir: path
     cfg_eval = C.from_dict({**C.to_dict(cfg), "seed": 0})  # the eval starts: key i of PRNGKey(0)
     ddpg_runs = dirs["ddpg"]
     inputs = {
-        "config": C.to_dict(cfg_eval),
+        "config": C.core_dict(cfg_eval),
         "episodes": episodes,
         "runs": [str(r) for r in ddpg_runs],
         "checkpoints": [str(rundir.RunDir(r).latest_checkpoint()) for r in ddpg_runs],
@@ -247,7 +238,7 @@ def _evaluate_learners(cfg, made: dict, dirs: dict, episodes: int, res_dir: path
     stages_b = rundir.Stages(
         res_dir,
         {
-            "config": C.to_dict(cfg_eval),
+            "config": C.core_dict(cfg_eval),
             "episodes": episodes,
             "curve_episodes": n_curve,
             "points": {n: [[_point_key(p) for p in pts] for pts in points[n]] for n in others},
@@ -272,9 +263,10 @@ def _evaluate_learners(cfg, made: dict, dirs: dict, episodes: int, res_dir: path
     return rows, curves, {**stages.timings, **stages_b.timings}, per_seed
 
 
-def _learner_settings(name: str, acfg, grad_cfg) -> dict:
-    """The command line's settings of a learner (the gradient method's flags); the others take none."""
-    return {"acfg": acfg, "grad_cfg": grad_cfg} if name == "gradient" else {}
+def _learner_settings(name: str, grad_cfg) -> dict:
+    """The command line's settings of a learner (the gradient method's differentiable config, the
+    user's overrides applied after `DIFFERENTIABLE`); the others take none."""
+    return {"grad_cfg": grad_cfg} if name == "gradient" else {}
 
 
 def _point_key(p) -> str:

@@ -1,12 +1,12 @@
 """Gradient-based adaptation of the mud gait through MJX, from PAPER_GROUND, evaluated like the policies.
 
-    python -m experiments.gradient_adapt [--seeds 0,1,2] [--iterations N] [--horizon S] [--starts K]
-                                         [--lr LR] [--mud-start M] [--episodes N] [--out DIR]
-                                         [--config NAME] [key=value ...]
+    python -m experiments.gradient_adapt [--seeds 0,1,2] [--episodes N] [--out DIR] [--config NAME]
+                                         [adapt.iterations=N adapt.horizon_s=S ... key=value ...]
 
-For each seed, Adam ascends the mean progress over --horizon seconds from --starts fresh random
-starts per iteration, with PAPER_GROUND on firm ground and the candidate gait in mud beginning
---mud-start m ahead (`salamander_mjx.adaptation`), in the differentiable physics (sim.iterations=1,
+For each seed, Adam ascends the mean progress over adapt.horizon_s seconds from adapt.starts fresh
+random starts per iteration, with PAPER_GROUND on firm ground and the candidate gait in mud
+beginning adapt.mud_start m ahead (`salamander_mjx.adaptation`; the settings are the config's
+`adapt` section, `config.AdaptConfig`), in the differentiable physics (sim.iterations=1,
 sim.cone=pyramidal, 0.1 s control steps; overrides win). The adapted gait is then evaluated on the
 course in the config's own physics, as a terrain switch (PAPER_GROUND on ground, the adapted gait
 in mud), beside PAPER_GROUND, the Table 1 switch and the best fixed switch on the same --episodes
@@ -29,14 +29,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="default")
     ap.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (the starts of each run)")
-    ap.add_argument("--iterations", type=int, default=40)
-    ap.add_argument("--horizon", type=float, default=6.0, help="rollout per start [s]")
-    ap.add_argument("--starts", type=int, default=8, help="random starts per iteration")
-    ap.add_argument("--lr", type=float, default=0.05, help="Adam step size on z (action = tanh z)")
-    ap.add_argument("--mud-start", type=float, default=0.6, help="mud start past the start line [m]")
     ap.add_argument("--episodes", type=int, default=128, help="evaluation episodes per gait")
     ap.add_argument("--out", default="results/gradient_adapt")
-    ap.add_argument("overrides", nargs="*", help="config overrides, e.g. terrain.mud_friction=0.5")
+    ap.add_argument(
+        "overrides", nargs="*", help="config overrides, e.g. adapt.iterations=60 terrain.mud_friction=0.5"
+    )
     args = ap.parse_args(argv)
     try:
         seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
@@ -54,29 +51,21 @@ def main(argv=None) -> int:
     if cfg is None or grad_cfg is None:
         return 2
     from salamander_mjx import adaptation, cpg, evaluation, plots, policy, report, rundir
+    from salamander_mjx import config as C
 
-    try:
-        acfg = adaptation.AdaptConfig(
-            iterations=args.iterations,
-            lr=args.lr,
-            horizon_s=args.horizon,
-            starts=args.starts,
-            mud_start=args.mud_start,
-        )
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    adapt = C.to_dict(grad_cfg)["adapt"]
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     runs = {}
     for s in seeds:
-        print(f"seed {s}: adapting ({acfg})")
-        res = adaptation.adapt(grad_cfg, acfg, seed=s)
+        print(f"seed {s}: adapting ({grad_cfg.adapt})")
+        res = adaptation.adapt(grad_cfg, seed=s)
         pols = [policy.by_terrain(cpg.PAPER_GROUND, res["mud_params"], "gradient-adapted switch")]
         row = report.row("gradient", evaluation.evaluate(cfg, pols, args.episodes))
         runs[s] = {**res, "row": row}
-        rundir.save_json(out / "gradient_adapt.json", {"seeds": seeds, "adapt": vars(args), "runs": runs})
+        partial = {"seeds": seeds, "args": vars(args), "adapt": adapt, "runs": runs}
+        rundir.save_json(out / "gradient_adapt.json", partial)
         print(
             f"seed {s}: drive in mud {res['mud_params'][cpg.PARAM_NAMES.index('drive')]:.3f}, "
             f"success {row['success']:.3f} +- {row['success_se']:.3f} ({args.episodes} episodes)"
@@ -84,7 +73,8 @@ def main(argv=None) -> int:
     fixed = report.outcomes(cfg, [], args.episodes, ("paper_ground", "paper_switch", "best_switch"))
     result = {
         "seeds": seeds,
-        "adapt": vars(args),
+        "args": vars(args),
+        "adapt": adapt,
         "runs": runs,
         "fixed": fixed,
         "wall_s": time.perf_counter() - t0,

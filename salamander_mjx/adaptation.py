@@ -1,10 +1,12 @@
 """Gradient-based adaptation of the mud gait: Adam on d(progress)/d(CPG parameters) through MJX.
 
-    res = adaptation.adapt(cfg, AdaptConfig(iterations=60), seed=0)    # differentiable cfg
+    cfg = load_config("default", [*DIFFERENTIABLE, "adapt.iterations=60"])
+    res = adaptation.adapt(cfg, seed=0)                                # settings: cfg.adapt
     gait = res["mud_params"]                                           # physical [26]
     pol = policy.by_terrain(cpg.PAPER_GROUND, gait)                    # evaluated like the policies
 
-No learner and no critic: the objective is the girdle's mean progress over `horizon_s` from
+The settings are the config's `adapt` section (`config.AdaptConfig`). No learner and no critic:
+the objective is the girdle's mean progress over `horizon_s` from
 `starts` random starts (fresh starts every iteration: a stochastic gradient averaged over starts,
 which is what smooths the chaotic contact rollout, docs/gradients.md), on a course whose mud begins
 `mud_start` m ahead of the start line (the fore girdle, whose position sets the terrain, starts
@@ -19,7 +21,6 @@ the substeps. A step whose gradient is not finite is skipped and counted.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import jax
@@ -32,38 +33,13 @@ from salamander_mjx.config import Config
 from salamander_mjx import optim
 
 
-@dataclasses.dataclass(frozen=True)
-class AdaptConfig:
-    """iterations: Adam steps; lr: Adam step size on z (action = tanh z); horizon_s: rollout
-    length per start [s]; starts: random starts per iteration (vmapped); mud_start: where the mud
-    begins, ahead of the girdle's start [m]; clip: largest gradient norm used (rescaled above it)."""
-
-    iterations: int = 40
-    lr: float = 0.05
-    horizon_s: float = 6.0
-    starts: int = 8
-    mud_start: float = 0.6
-    clip: float = 1.0
-
-    def __post_init__(self):
-        checks = (
-            ("iterations", self.iterations >= 1, "an integer >= 1"),
-            ("lr", self.lr > 0, "> 0"),
-            ("horizon_s", self.horizon_s > 0, "> 0 [s]"),
-            ("starts", self.starts >= 1, "an integer >= 1"),
-            ("clip", self.clip > 0, "> 0"),
-        )
-        for name, ok, allowed in checks:
-            if not ok:
-                raise ValueError(f"adaptation: {name}={getattr(self, name)!r}: allowed {allowed}")
-
-
 _EDGE = 0.995  # |action| kept inside the tanh's range at the start (a parameter at its bound)
 
 
-def objective(cfg: Config, acfg: AdaptConfig):
+def objective(cfg: Config):
     """f(z [26], keys [K, 2]) -> mean progress [m] over the K starts (jittable, differentiable)."""
     gradients.require_differentiable(cfg)
+    acfg = cfg.adapt
     env = env_lib.SalamanderEnv(cfg)
     n_steps = max(1, int(round(acfg.horizon_s / env.dt)))
     tp = terrain.TerrainParams.from_config(cfg.terrain).replace(mud_start=jnp.float32(acfg.mud_start))
@@ -93,12 +69,13 @@ def initial_z() -> np.ndarray:
     return np.arctanh(a).astype(np.float32)
 
 
-def adapt(cfg: Config, acfg: AdaptConfig, seed: int = 0, log=print) -> dict:
+def adapt(cfg: Config, seed: int = 0, log=print) -> dict:
     """Run the adaptation; returns history (per iteration: progress [m] at the iterate, gradient
     norm, drive, skipped, params_after: the physical gait [26] after the step, wall_s since the
     start, compilation included), mud_params (physical [26], the last iterate), best_params (the iterate
     with the highest progress), wall_s."""
-    f = objective(cfg, acfg)
+    acfg = cfg.adapt
+    f = objective(cfg)
     step = jax.jit(jax.value_and_grad(f))
     z = jnp.asarray(initial_z())
     opt = optim.adam_init(z)

@@ -10,7 +10,8 @@ The budget is the config's DDPG budget (`train.num_envs` parallel envs, `train.t
 env steps, discount `ddpg.gamma`); SAC also gets DDPG's batch, updates per batched env step,
 warm-up, replay size and tau, so the two off-policy learners do the same number of gradient
 updates on the same data. Both agents get their own Brax networks (PPO 4 x 32 swish policy, SAC
-256-256 ReLU), observation normalisation and Adam at 3e-4 (the SAC and PPO papers' step size);
+256-256 ReLU), observation normalisation and Adam at 3e-4 (the SAC and PPO papers' step size; these
+and PPO's unroll, epochs and entropy cost are the config's `brax` section, `config.BraxConfig`);
 neither gets our supervised pre-training on PAPER_GROUND (DDPG's actor starts from it), which is
 the comparison's one deliberate asymmetry: they are Brax's agents as a Brax user runs them.
 Checkpoints (Brax's own, orbax) are written at `n_points(cfg)` evenly spaced env-step counts,
@@ -28,10 +29,6 @@ from salamander_mjx import rundir
 from salamander_mjx.config import Config
 
 AGENTS = ("ppo", "sac")
-LEARNING_RATE = 3e-4
-PPO_UNROLL = 4
-"""PPO's unroll length [env steps]: an update every num_envs x 4 env steps (16 updates of 4
-epochs x 8 minibatches in the default budget of 32768 env steps; longer unrolls give fewer)."""
 _CONFIG_FILE = {"ppo": "ppo_network_config.json", "sac": "sac_network_config.json"}
 
 
@@ -58,15 +55,15 @@ def settings(agent: str, cfg: Config, seed: int = 0) -> dict:
     import jax
 
     _check_agent(agent)
-    t, d = cfg.train, cfg.ddpg
+    t, d, b = cfg.train, cfg.ddpg, cfg.brax
     devices = jax.local_device_count()
     common = dict(
         num_timesteps=t.total_env_steps,
         num_envs=t.num_envs,
         episode_length=episode_steps(cfg),
         discounting=d.gamma,
-        learning_rate=LEARNING_RATE,
-        normalize_observations=True,
+        learning_rate=b.learning_rate,
+        normalize_observations=b.normalize_observations,
         num_evals=n_points(cfg) + 1,  # Brax's first evaluation is before any training
         num_eval_envs=devices,  # Brax's own evaluation is not used (ours is): keep it cheap
         seed=seed,
@@ -84,11 +81,11 @@ def settings(agent: str, cfg: Config, seed: int = 0) -> dict:
     minibatches = next(m for m in (8, 4, 2, 1) if per_device % m == 0)
     return dict(
         common,
-        unroll_length=PPO_UNROLL,
+        unroll_length=b.ppo_unroll_length,
         batch_size=t.num_envs // minibatches,
         num_minibatches=minibatches,
-        num_updates_per_batch=4,
-        entropy_cost=1e-3,
+        num_updates_per_batch=b.ppo_updates_per_batch,
+        entropy_cost=b.ppo_entropy_cost,
     )
 
 

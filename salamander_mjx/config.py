@@ -321,6 +321,38 @@ class TrainConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class AdaptConfig:
+    """Gradient adaptation of the mud gait through MJX (`adaptation.adapt`, the `gradient` learner),
+    run in the differentiable mode (`DIFFERENTIABLE`). Only that learner reads this section."""
+
+    iterations: int = _f(40, "Adam steps on the mud gait", 1, 1 << 20)
+    lr: float = _f(0.05, "Adam step size on z (mud gait = tanh z)", 0.0, 10.0, lo_open=True)
+    horizon_s: float = _f(6.0, "rollout length per start [s] (each also costs a backward pass)", 0.0, 1000.0,
+                          lo_open=True)
+    starts: int = _f(8, "random starts per iteration (vmapped; fresh ones each iteration)", 1, 1 << 16)
+    mud_start: float = _f(0.6, "where the mud begins, ahead of the girdle's start [m] (short rollouts "
+                          "reach it)", -1000.0, 1000.0)
+    clip: float = _f(1.0, "largest gradient norm used: a larger gradient is rescaled to it (one spike "
+                     "costs one bounded step)", 0.0, 1e6, lo_open=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class BraxConfig:
+    """Brax's own PPO and SAC (`brax_agents`, the `ppo` and `sac` learners). Their budget (envs, env
+    steps, discount; SAC's batch, updates, warm-up, replay and tau) is DDPG's, from `train` and
+    `ddpg`; only those learners read this section."""
+
+    learning_rate: float = _f(3e-4, "Adam step size of both agents (the SAC and PPO papers')", 0.0, 1.0,
+                              lo_open=True)
+    normalize_observations: bool = _f(True, "Brax's running observation normalisation")
+    ppo_unroll_length: int = _f(4, "PPO's unroll per update [env steps]: an update every num_envs x this "
+                                "many env steps (longer unrolls give fewer updates in the same budget)",
+                                1, 1 << 16)
+    ppo_updates_per_batch: int = _f(4, "PPO's epochs over each batch of unrolls", 1, 1 << 10)
+    ppo_entropy_cost: float = _f(1e-3, "PPO's entropy bonus weight", 0.0, 10.0)
+
+
+@dataclasses.dataclass(frozen=True)
 class Config:
     """The whole configuration of a salamander_mjx run. The field defaults are the default run
     (`load_config("default")`); presets in configs/ override some of them."""
@@ -332,6 +364,8 @@ class Config:
     task: TaskConfig = dataclasses.field(default_factory=TaskConfig)
     ddpg: DDPGConfig = dataclasses.field(default_factory=DDPGConfig)
     train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
+    adapt: AdaptConfig = dataclasses.field(default_factory=AdaptConfig)
+    brax: BraxConfig = dataclasses.field(default_factory=BraxConfig)
     seed: int = _f(0, "master random seed", 0, 2**31 - 1)
 
     @property
@@ -344,6 +378,8 @@ class Config:
 def _allowed(meta: dict, ftype) -> str:
     if meta.get("choices"):
         return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    if ftype is bool:
+        return "true or false"
     lo, hi = meta.get("lo"), meta.get("hi")
     lb = "(" if meta.get("lo_open") else "["
     rb = ")" if meta.get("hi_open") else "]"
@@ -492,6 +528,16 @@ def _cross_checks(cfg: Config) -> None:
 def to_dict(cfg) -> dict:
     """Nested plain-dict form of a config (for YAML, checkpoints)."""
     return dataclasses.asdict(cfg)
+
+
+LEARNER_SECTIONS = ("adapt", "brax")
+"""Sections that only one learner reads (the gradient adaptation's, Brax's agents')."""
+
+
+def core_dict(cfg: Config) -> dict:
+    """`to_dict(cfg)` without `LEARNER_SECTIONS`: what a DDPG run, an evaluation or a report depends
+    on, so that a run is reused (or resumed) whatever the other learners' settings are."""
+    return {k: v for k, v in to_dict(cfg).items() if k not in LEARNER_SECTIONS}
 
 
 def from_dict(data: dict) -> Config:

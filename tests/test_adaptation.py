@@ -20,10 +20,10 @@ def test_starts_from_paper_ground():
     "field, value", [("iterations", 0), ("lr", 0.0), ("horizon_s", -1.0), ("starts", 0), ("clip", 0.0)]
 )
 def test_bad_settings_name_the_field(field, value):
-    with pytest.raises(ValueError, match=f"{field}={value!r}"):
-        adaptation.AdaptConfig(**{field: value})
+    with pytest.raises(sm.config.ConfigError, match=rf"adapt\.{field}={value!r}: out of range"):
+        sm.load_config("default", [f"adapt.{field}={value}"])
 
 
 def test_refuses_a_non_differentiable_config():
     with pytest.raises(ValueError, match="sim.iterations=1"):
-        adaptation.objective(sm.load_config("default"), adaptation.AdaptConfig())
+        adaptation.objective(sm.load_config("default"))

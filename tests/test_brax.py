@@ -58,5 +58,20 @@ def test_brax_agents_settings_match_the_ddpg_budget():
     ppo = brax_agents.settings("ppo", cfg)
     per_update = ppo["batch_size"] * ppo["num_minibatches"] * ppo["unroll_length"]
     assert per_update % 512 == 0 and 32768 // per_update >= 8  # Brax's own constraint; >= 8 updates
+    assert (sac["learning_rate"], ppo["entropy_cost"], ppo["unroll_length"]) == (3e-4, 1e-3, 4)
     with pytest.raises(ValueError, match="agent='td3'.*allowed ppo, sac"):
         brax_agents.settings("td3", cfg)
+
+
+def test_brax_agents_settings_come_from_the_brax_section():
+    from salamander_mjx import brax_agents
+
+    cfg = sm.load_config("default", ["brax.learning_rate=1e-3", "brax.ppo_unroll_length=8",
+                                     "brax.ppo_updates_per_batch=2", "brax.ppo_entropy_cost=0.01",
+                                     "brax.normalize_observations=false"])
+    ppo, sac = brax_agents.settings("ppo", cfg), brax_agents.settings("sac", cfg)
+    assert (ppo["learning_rate"], sac["learning_rate"]) == (1e-3, 1e-3)
+    assert (ppo["unroll_length"], ppo["num_updates_per_batch"], ppo["entropy_cost"]) == (8, 2, 0.01)
+    assert not ppo["normalize_observations"] and not sac["normalize_observations"]
+    with pytest.raises(sm.config.ConfigError, match="brax.learning_rate=0.0: out of range"):
+        sm.load_config("default", ["brax.learning_rate=0"])

@@ -93,8 +93,8 @@ def test_rerun_reuses_every_run_and_stage(compare_quick):
 def test_bad_input_is_refused_naming_it(tmp_path, cli):
     p = cli("experiments.compare", "--quick", "--seeds", "0,x", "--out", tmp_path)
     assert p.returncode == 2 and "--seeds is '0,x'" in p.stderr, p.stderr[-500:]
-    p = cli("experiments.compare", "--quick", "--grad-iterations", "-1", "--out", tmp_path)
-    assert p.returncode == 2 and "iterations=-1" in p.stderr, p.stderr[-500:]
+    p = cli("experiments.compare", "--quick", "adapt.iterations=-1", "--out", tmp_path)
+    assert p.returncode == 2 and "adapt.iterations=-1: out of range" in p.stderr, p.stderr[-500:]
     run = tmp_path / "runs" / "sac" / "seed-0"
     run.mkdir(parents=True)
     (run / "settings.json").write_text(json.dumps({"agent": "sac", "seed": 0, "brax": {"num_envs": 999}}))

@@ -202,3 +202,27 @@ def test_compilation_cache_still_hits_after_it_is_moved(tmp_path):
     assert hits == "0" and int(writes) >= 1  # compiled and written
     shutil.copytree(tmp_path / "first", tmp_path / "moved")
     assert run(tmp_path / "moved") == [writes, "0"]  # every one loaded from the copy, none compiled
+
+
+def test_learner_sections_are_config_sections_outside_the_core():
+    """The gradient adaptation's and Brax's settings are validated sections (`adapt`, `brax`);
+    `core_dict` (what a DDPG run, an evaluation or a report depends on) leaves them out, and a saved
+    config without them (runs made before they existed) loads with their defaults."""
+    from salamander_mjx import config as C
+
+    cfg = sm.load_config("default", ["adapt.iterations=3", "brax.ppo_unroll_length=8"])
+    assert (cfg.adapt.iterations, cfg.brax.ppo_unroll_length) == (3, 8)
+    assert set(C.to_dict(cfg)) - set(C.core_dict(cfg)) == set(C.LEARNER_SECTIONS) == {"adapt", "brax"}
+    assert C.core_dict(cfg) == C.core_dict(sm.load_config("default"))
+    old = {k: v for k, v in C.to_dict(sm.load_config("default")).items() if k not in C.LEARNER_SECTIONS}
+    assert C.from_dict(old) == sm.load_config("default")
+    with pytest.raises(ConfigError, match="brax.normalize_observations='maybe': not a number of type bool"):
+        sm.load_config("default", ["brax.normalize_observations=maybe"])
+
+
+def test_a_ddpg_run_is_reused_whatever_the_other_learners_settings(smoke_run):
+    from salamander_mjx.learners.ddpg import trainer
+
+    trainer.check_run(sm.load_config("smoke", ["adapt.iterations=3", "brax.learning_rate=1e-3"]), smoke_run)
+    with pytest.raises(ValueError, match="ddpg.tau"):
+        trainer.check_run(sm.load_config("smoke", ["ddpg.tau=0.5"]), smoke_run)

@@ -66,7 +66,7 @@ class DriveSearch(Learner):
         f = pathlib.Path(out) / "result.json"
         if f.is_file():
             saved = rundir.load_json(f)
-            want = {"config": C.to_dict(self.cfg) | {"seed": seed}, "settings": self.settings()}
+            want = {"config": C.core_dict(self.cfg) | {"seed": seed}, "settings": self.settings()}
             if {"config": saved["config"], "settings": saved["settings"]} != want:
                 raise ValueError(
                     f"{out} holds a drive search of another config or settings; use another --runs"
@@ -100,7 +100,7 @@ class DriveSearch(Learner):
         rundir.save_json(
             out / "result.json",
             {
-                "config": C.to_dict(self.cfg) | {"seed": seed},
+                "config": C.core_dict(self.cfg) | {"seed": seed},
                 "settings": self.settings(),
                 "drives": drives,
                 "success": reached,

@@ -1,6 +1,6 @@
 """Gradient-based adaptation of the mud gait through MJX (`salamander_mjx.adaptation`) as a
 `Learner`: its physics is the differentiable mode (`config.DIFFERENTIABLE` on the course's config,
-the user's overrides after it), its settings an `adaptation.AdaptConfig`; a run is one saved
+the user's overrides after it), its settings that config's `adapt` section; a run is one saved
 stage (`rundir.Stages`: <out's parent>/stages/<out's name>.json, keyed by both)."""
 
 from __future__ import annotations
@@ -18,17 +18,18 @@ class Gradient(Learner):
     name = "gradient"
     label = "gradient adaptation (MJX)"
 
-    def __init__(self, cfg, acfg: adaptation.AdaptConfig | None = None, grad_cfg: C.Config | None = None):
-        """acfg: the adaptation's settings (default `AdaptConfig()`); grad_cfg: its physics (default
-        `cfg` with `config.DIFFERENTIABLE` applied)."""
+    def __init__(self, cfg, grad_cfg: C.Config | None = None):
+        """grad_cfg: the adaptation's physics and settings (its `adapt` section; default `cfg` with
+        `config.DIFFERENTIABLE` applied; a caller with the user's overrides loads it as
+        `load_config(name, [*DIFFERENTIABLE, *overrides])`, so that they win)."""
         super().__init__(cfg)
-        self.acfg = acfg or adaptation.AdaptConfig()
         if grad_cfg is None:
             grad_cfg = C.from_dict(C.apply_overrides(C.to_dict(cfg), list(C.DIFFERENTIABLE)))
         self.grad_cfg = grad_cfg
+        self.acfg = grad_cfg.adapt
 
     def settings(self) -> dict:
-        return vars(self.acfg) | {"physics": list(C.DIFFERENTIABLE)}
+        return C.to_dict(self.grad_cfg)["adapt"] | {"physics": list(C.DIFFERENTIABLE)}
 
     def describe(self) -> str:
         s = self.settings()
@@ -42,7 +43,7 @@ class Gradient(Learner):
         )
 
     def _stages(self, out) -> rundir.Stages:
-        inputs = {"config": C.to_dict(self.grad_cfg), "adapt": vars(self.acfg)}
+        inputs = {"config": C.core_dict(self.grad_cfg), "adapt": C.to_dict(self.grad_cfg)["adapt"]}
         return rundir.Stages(pathlib.Path(out).parent, inputs)
 
     def result(self, out) -> dict:
@@ -54,7 +55,7 @@ class Gradient(Learner):
 
     def train(self, seed: int, out, progress: bool = False, log=print) -> bool:
         def run():
-            return adaptation.adapt(self.grad_cfg, self.acfg, seed=seed, log=log)
+            return adaptation.adapt(self.grad_cfg, seed=seed, log=log)
 
         stages = self._stages(out)
         stages.get(pathlib.Path(out).name, run)

@@ -186,10 +186,10 @@ def train(
         progress, log = False, _silent
     if resume:
         saved = C.from_dict(run.config())
-        if cfg is not None and C.to_dict(cfg) != C.to_dict(saved):
+        if cfg is not None and C.core_dict(cfg) != C.core_dict(saved):
             raise C.ConfigError(
                 f"resume {run.path}: the given config differs from the run's: "
-                f"{config_diff(C.to_dict(saved), C.to_dict(cfg))}"
+                f"{config_diff(C.core_dict(saved), C.core_dict(cfg))}"
             )
         cfg = saved
     elif cfg is None:
@@ -437,8 +437,8 @@ def check_run(cfg: C.Config, path) -> None:
     run = RunDir(path)
     if not run.is_run():
         return
-    want = C.to_dict(cfg)
-    have = {**C.to_dict(C.from_dict(run.config())), "seed": want["seed"]}
+    want = C.core_dict(cfg)  # the other learners' sections (adapt, brax) do not change a DDPG run
+    have = {**C.core_dict(C.from_dict(run.config())), "seed": want["seed"]}
     d = config_diff(have, want)
     if d:
         d = d.replace("in the checkpoint", "in the run").replace("in config.yaml", "asked for")
