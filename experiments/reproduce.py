@@ -163,7 +163,7 @@ def run(args, cfg, seeds, episodes: int, heldout) -> int:
     stages = rundir.Stages(
         res_dir,
         {
-            "config": C.to_dict(cfg_eval),
+            "config": C.core_dict(cfg_eval),
             "episodes": episodes,
             "runs": [str(r) for r in runs],
             "checkpoints": [str(rundir.RunDir(r).latest_checkpoint()) for r in runs],
