@@ -82,6 +82,9 @@ def report(out: pathlib.Path, doc: pathlib.Path, rows: list[str], seeds: list[in
     head = _commit()
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(ablation.markdown(table, len(seeds), head, command, pending))
+    from salamander_mjx import plots
+
+    plots.save({doc.with_suffix(".png").name: plots.ablation_rows(table)}, doc.parent)
     return data
 
 

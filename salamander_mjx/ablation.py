@@ -250,5 +250,7 @@ def markdown(rows: list[dict], seeds_wanted: int, commit: str, command: str, pen
         )
         + ".",
         "",
+        "![success and drive per row and seed](ablation.png)",
+        "",
     ]
     return "\n".join(lines)

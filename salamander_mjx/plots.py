@@ -719,3 +719,40 @@ def compare_curves(curves: dict, labels: dict, fixed_rows: list, target: float):
     axes[0].legend(fontsize=7, loc="center")
     fig.tight_layout()
     return fig
+
+
+def ablation_rows(rows: list[dict]):
+    """The ablation (`ablation.row` dicts): success per seed (points, 1 binomial s.e.) and the
+    mean over the seeds (bar) per row; the mean mud and ground drive per seed beside Table 1's
+    2.49 and 3.01. A row with no finished seed is an empty slot."""
+    plt = _plt()
+    names = [r["name"] for r in rows]
+    x = np.arange(len(rows))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(max(8, 1.1 * len(rows) + 4), 4.2))
+    for i, r in enumerate(rows):
+        per = [r["per_seed"][str(s)] for s in r["seeds"]]
+        if not per:
+            continue
+        ax.bar(i, r["success_mean"], 0.6, color="tab:blue", alpha=0.35)
+        off = np.linspace(-0.15, 0.15, len(per)) if len(per) > 1 else np.zeros(1)
+        ax.errorbar(i + off, [p["success"] for p in per], yerr=[p["se"] for p in per], fmt="o",
+                    color="tab:blue", ms=4, capsize=2)
+        bx.plot(i + off, [p["drive_mud"] for p in per], "o", color="saddlebrown", ms=4,
+                label="mud" if i == 0 else None)
+        bx.plot(i + off, [p["drive_ground"] for p in per], "s", color="tab:green", ms=4,
+                label="firm ground" if i == 0 else None)
+    for a in (ax, bx):
+        a.set_xlim(-0.5, len(rows) - 0.5)
+    ax.set_xticks(x, names, rotation=35, ha="right")
+    ax.set_ylim(0, 1.02)
+    ax.set_ylabel("reached the target (per seed, 1 s.e.; bar: mean)")
+    ax.set_title("success: the default with one field at the paper's value")
+    for level, label in ((2.49, "Table 1 mud 2.49"), (3.01, "Table 1 ground 3.01")):
+        bx.axhline(level, color="gray", ls=":", lw=1)
+        bx.text(len(rows) - 0.5, level, label, fontsize=7, va="bottom", ha="right", color="gray")
+    bx.set_xticks(x, names, rotation=35, ha="right")
+    bx.set_ylabel("mean drive of the final policy")
+    bx.set_title("drive per seed")
+    bx.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -87,6 +87,7 @@ def test_report_only_reads_runs_and_writes_the_table(tmp_path):
     assert "| default | | | 0: 0.90 (0.03) |" in doc.read_text().replace("|  |  |", "| | |")
     data = json.loads((tmp_path / "runs" / "ablation.json").read_text())
     assert data["rows"][0]["success_mean"] == 0.9 and data["rows"][1]["seeds"] == []
+    assert (tmp_path / "ablation.png").stat().st_size > 0 and "](ablation.png)" in doc.read_text()
 
 
 def test_bad_rows_or_seeds_get_one_error_line(capsys):
