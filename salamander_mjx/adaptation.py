@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from salamander_mjx import cpg, gradients, terrain
+from salamander_mjx import cpg, gradients, rollout, terrain
 from salamander_mjx import env as env_lib
 from salamander_mjx.config import Config
 from salamander_mjx import optim
@@ -48,13 +48,9 @@ def objective(cfg: Config):
     def one(z, key):
         mud = jnp.tanh(z)
         s0 = env.reset(key, tp)
-
-        @jax.checkpoint
-        def body(s, _):
-            a = jnp.where(env_lib.in_mud(s.obs), mud, ground)
-            return env.step(s, a), None
-
-        s, _ = jax.lax.scan(body, s0, None, length=n_steps)
+        s = rollout.final_state(
+            env, lambda obs: jnp.where(env_lib.in_mud(obs), mud, ground), s0, n_steps, remat=True
+        )
         return env_lib.girdle_y(s.obs) - env_lib.girdle_y(s0.obs)
 
     def f(z, keys):

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from salamander_mjx import cpg, terrain
+from salamander_mjx import cpg, rollout, terrain
 from salamander_mjx import env as env_lib
 from salamander_mjx.config import Config
 
@@ -52,7 +52,7 @@ def mud_progress(cfg: Config, horizon_s: float, strict: bool = True, **terrain_v
         tp = base.replace(**(terrain_overrides or {}))
         s0 = env.reset(key, tp)
         a = cpg.to_action(params)
-        s, _ = jax.lax.scan(lambda s, _: (env.step(s, a), None), s0, None, length=n_steps)
+        s = rollout.final_state(env, lambda obs: a, s0, n_steps)
         return env_lib.girdle_y(s.obs) - env_lib.girdle_y(s0.obs)
 
     return progress

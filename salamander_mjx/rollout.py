@@ -6,6 +6,9 @@ steps, in one jitted `lax.scan`, with pluggable recorders and reducers.
 Every user of rollouts is a recorder or a reducer over the same scan: `open_loop` below (girdle
 paths), `analysis.trace` (everything, one env), `sweeps.sweep` (per-env statistics, reduced in the
 scan so memory does not grow with the steps) and `evaluation.evaluate` (whole episodes, outcomes).
+Its one differentiable variant, `final_state`, is the rollout that `jax.grad` goes through
+(`gradients.mud_progress`, `adaptation.objective`): one env, no recorders, each step optionally
+rematerialised in the backward pass.
 
 Episodes are not auto-reset here: an env that finishes keeps stepping (its terrain and CPG go on),
 and `Step.alive` says whether its first episode was still running before the step, so recorders
@@ -76,6 +79,22 @@ def scan(env: SalamanderEnv, policies, s0: State, n_steps: int, record=None, red
 
     (_, _, acc), records = jax.lax.scan(body, (s0, alive0, acc0), jnp.arange(n_steps, dtype=jnp.int32))
     return (initial(s0) if initial is not None else None), records, acc
+
+
+def final_state(env: SalamanderEnv, act: Callable, s0: State, n_steps: int, remat: bool = False) -> State:
+    """The differentiable rollout: `n_steps` control steps of one env (unbatched: vmap it over
+    starts) from `s0`, the action act(obs [obs_size]) -> normalized action [26] at each step;
+    returns the final state. No alive mask and no records (an objective reads the final state; an
+    episode's end does not stop the physics, as in `scan`). remat: each control step is
+    recomputed in the backward pass (`jax.checkpoint`), so the backward pass's memory grows with
+    the control steps, not the substeps. Differentiable in the physics only in the differentiable
+    mode (`gradients.require_differentiable`)."""
+
+    def body(s, _):
+        return env.step(s, act(s.obs)), None
+
+    s, _ = jax.lax.scan(jax.checkpoint(body) if remat else body, s0, None, length=n_steps)
+    return s
 
 
 @functools.lru_cache(maxsize=64)
