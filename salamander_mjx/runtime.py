@@ -59,8 +59,10 @@ def setup_distributed(
 
     n, i = number("num_processes", num_processes), number("process_id", process_id)
     if coordinator != "auto":
-        if ":" not in coordinator:
-            raise ValueError(f"coordinator={coordinator!r}: expected host:port or auto")
+        host, _, port = coordinator.rpartition(":")
+        if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+            # (gRPC crashes the process on a port it cannot read, e.g. 1237a: refuse it here)
+            raise ValueError(f"coordinator={coordinator!r}: expected host:port (port 1-65535) or auto")
         if n is None or i is None:
             missing = "num_processes" if n is None else "process_id"
             env = DISTRIBUTED_ENV[missing]

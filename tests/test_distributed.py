@@ -61,7 +61,9 @@ def _one_process(module: str, *args, devices: int = 2, timeout: int = 900) -> su
 @pytest.mark.parametrize(
     "flags, message",
     [
-        (["--coordinator", "localhost"], "coordinator='localhost': expected host:port or auto"),
+        (["--coordinator", "localhost"], "coordinator='localhost': expected host:port (port 1-65535)"),
+        (["--coordinator", "127.0.0.1:1237a", "--num-processes", "2", "--process-id", "0"],
+         "coordinator='127.0.0.1:1237a': expected host:port (port 1-65535)"),
         (["--coordinator", "127.0.0.1:1", "--num-processes", "2"], "needs process_id"),
         (["--coordinator", "127.0.0.1:1", "--process-id", "0"], "needs num_processes"),
         (["--coordinator", "127.0.0.1:1", "--num-processes", "2", "--process-id", "2"], "process_id=2: "),
