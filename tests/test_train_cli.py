@@ -95,13 +95,18 @@ def test_sigkill_then_resume_is_bitwise_identical(golden, tmp_path):
 @pytest.mark.slow  # 3 two-device runs; default run: 1-device resume, test_sharding
 def test_two_devices_sigkill_then_resume_is_bitwise_identical(tmp_path):
     """The same on 2 CPU devices: env batch sharded, minibatch split over the devices (data-parallel
-    updates), so training is deterministic and resumable in its normal multi-device setting."""
+    updates), so training is deterministic and resumable in its normal multi-device setting; the
+    same checkpoint also resumes on 1 device."""
     two = {"SALAMANDER_CPU_DEVICES": "2"}
     ref, run = tmp_path / "ref", tmp_path / "run"
     p = _train("--config", "smoke", "--out", str(ref), env=two)
     assert p.returncode == 0, p.stderr[-3000:]
     p = _train("--config", "smoke", "--out", str(run), env={**two, "SALAMANDER_FAULT_AFTER_CHUNK": "3"})
     assert p.returncode != 0
+    import shutil
+
+    one = tmp_path / "one"
+    shutil.copytree(run, one)
     p = _train("--resume", str(run), env=two)
     assert p.returncode == 0, p.stderr[-3000:]
     a = _arrays(ref / "checkpoints" / "ckpt_00000006.npz")
@@ -109,6 +114,22 @@ def test_two_devices_sigkill_then_resume_is_bitwise_identical(tmp_path):
     assert a.keys() == b.keys()
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    # The same checkpoint resumed on 1 device: the state is host arrays of the global state, placed
+    # on whatever devices the new launch has. It continues with that count's rounding (a
+    # data-parallel gradient sums in another order), so it is checked for completeness, not bits.
+    p = _train("--resume", str(one), env={"SALAMANDER_CPU_DEVICES": "1"})
+    assert p.returncode == 0, p.stderr[-3000:]
+    c = _arrays(one / "checkpoints" / "ckpt_00000006.npz")
+    assert c.keys() == a.keys()
+    for k in a:
+        assert c[k].shape == a[k].shape and c[k].dtype == a[k].dtype, k
+        if np.issubdtype(c[k].dtype, np.floating):
+            assert np.isfinite(c[k]).all(), k
+    rows = [json.loads(x) for x in (one / "metrics.jsonl").read_text().splitlines()]
+    ref_rows = [json.loads(x) for x in (ref / "metrics.jsonl").read_text().splitlines()]
+    assert [r["chunk"] for r in rows] == list(range(1, 7))
+    assert [r["env_steps"] for r in rows] == [r["env_steps"] for r in ref_rows]
+    assert all(r["updates"] == q["updates"] for r, q in zip(rows, ref_rows))
 
 
 def test_corrupt_checkpoint_is_refused(golden, tmp_path, cli):
