@@ -109,6 +109,9 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=None, help="training config (default: default; quick: smoke)")
     ap.add_argument("--no-render", action="store_true", help="skip the rendered figures")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. terrain.mud_friction=0.3")
+    from experiments._setup import add_distributed_args
+
+    add_distributed_args(ap)
     args = ap.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
@@ -123,11 +126,11 @@ def main(argv=None) -> int:
     except ValueError as e:
         ap.error(str(e))
     os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless rendering
-    from experiments._setup import cli_config, set_cpu_devices, setup_jax
+    from experiments import _setup
 
-    set_cpu_devices()
-    setup_jax()
-    cfg = cli_config(args.config or ("smoke" if args.quick else "default"), args.overrides)
+    if not _setup.start(args):
+        return 2
+    cfg = _setup.cli_config(args.config or ("smoke" if args.quick else "default"), args.overrides)
     if cfg is None:
         return 2
     from salamander_mjx import report
@@ -136,9 +139,8 @@ def main(argv=None) -> int:
         for name, value in heldout:
             report.check_terrain(cfg, {name: value})
         return run(args, cfg, seeds, episodes, heldout)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    except Exception as e:  # noqa: BLE001  (a peer's death or a ValueError: one line; else raised)
+        return _setup.command_error(e)
 
 
 def run(args, cfg, seeds, episodes: int, heldout) -> int:
@@ -146,14 +148,19 @@ def run(args, cfg, seeds, episodes: int, heldout) -> int:
     from salamander_mjx.learners.ddpg import trainer
     from salamander_mjx import config as C
 
+    from salamander_mjx.runtime import is_writer
+
+    writer = is_writer()  # over several processes: every process computes, process 0 writes and prints
+    say = print if writer else (lambda *a, **k: None)
     t0 = time.perf_counter()
     out = pathlib.Path(args.out)
     res_dir = out / "results"
-    res_dir.mkdir(parents=True, exist_ok=True)
+    if writer:
+        res_dir.mkdir(parents=True, exist_ok=True)
     runs_dir = pathlib.Path(args.runs or ("runs/reproduce-quick" if args.quick else "runs/reproduce"))
     check_runs(cfg, runs_dir, seeds)
     t = time.perf_counter()
-    summary = trainer.train_seeds(cfg, runs_dir, seeds, progress=not args.quick)
+    summary = trainer.train_seeds(cfg, runs_dir, seeds, progress=writer and not args.quick, log=say)
     if summary is None:
         print("stopped: the training checkpoint is saved; re-run the same command to resume", file=sys.stderr)
         return 1
@@ -162,26 +169,27 @@ def run(args, cfg, seeds, episodes: int, heldout) -> int:
     cfg_eval = C.from_dict({**C.to_dict(cfg), "seed": 0})  # the eval starts: key i of PRNGKey(0)
     stages = rundir.Stages(
         res_dir,
-        {
+        writes=writer,
+        inputs={
             "config": C.core_dict(cfg_eval),
             "episodes": episodes,
             "runs": [str(r) for r in runs],
             "checkpoints": [str(rundir.RunDir(r).latest_checkpoint()) for r in runs],
         },
     )
-    print(f"training: {len(runs)} runs ready in {train_wall:.0f} s ({runs_dir})")
+    say(f"training: {len(runs)} runs ready in {train_wall:.0f} s ({runs_dir})")
 
     course = stages.get("course", lambda: report.outcomes(cfg_eval, runs, episodes))
     pol_row = next(r for r in course if r["name"] == "policy")
     t1 = report.table1(pol_row)
-    print(_rows_text("trained course", course))
+    say(_rows_text("trained course", course))
     held = {}
     for name, value in heldout:
         key = f"heldout_{name}_{value:g}"
         held[(name, value)] = stages.get(
             key, lambda n=name, v=value: report.outcomes(cfg_eval, runs, episodes, HELDOUT_FIXED, {n: v})
         )
-        print(_rows_text(f"held-out {name}={value:g}", held[(name, value)]))
+        say(_rows_text(f"held-out {name}={value:g}", held[(name, value)]))
 
     duration = cfg.task.episode_length_s
     gaits = {"paper_ground": "paper_ground", "policy": str(runs[0])}
@@ -189,6 +197,8 @@ def run(args, cfg, seeds, episodes: int, heldout) -> int:
         g: _trace_np(stages.get(f"trace_{g}", lambda c=c: _trace_json(analysis.trace(cfg_eval, c, duration))))
         for g, c in gaits.items()
     }
+    if not writer:  # the rest (figures, rendering, tables) is process 0's, on the host
+        return 0
     traces["paper_ground"]["controller"] = "PAPER_GROUND (fixed)"
     traces["policy"]["controller"] = f"DDPG policy, seed {seeds[0]}"
 

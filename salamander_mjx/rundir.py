@@ -221,9 +221,14 @@ class Stages:
         rows = stages.get("course", lambda: report.outcomes(cfg, runs, 128))   # JSON form
     """
 
-    def __init__(self, root: pathlib.Path, inputs: dict):
+    def __init__(self, root: pathlib.Path, inputs: dict, writes: bool = True):
+        """writes=False: a process of a run over several processes that does not write
+        (`runtime.is_writer`): it reads saved stages as the writer does (a shared file system) and
+        computes the others with it (their collectives need every process), saving nothing."""
         self.root = root / "stages"
-        self.root.mkdir(parents=True, exist_ok=True)
+        self.writes = writes
+        if writes:
+            self.root.mkdir(parents=True, exist_ok=True)
         self.key = hashlib.sha256(json.dumps(inputs, sort_keys=True, default=str).encode()).hexdigest()[:16]
         self.timings: dict[str, float] = {}
 
@@ -246,6 +251,8 @@ class Stages:
         t = time.perf_counter()
         value = fn()
         wall = time.perf_counter() - t
-        save_json(path, {"key": self.key, "wall_s": wall, "value": value})
         self.timings[name] = wall
+        if not self.writes:
+            return json.loads(json.dumps(_json_safe(value)))  # the JSON form the writer reads back
+        save_json(path, {"key": self.key, "wall_s": wall, "value": value})
         return load_json(path)["value"]  # the JSON form, as a re-run would see it

@@ -88,3 +88,22 @@ def test_stages_reuse_a_finished_stage_only_for_the_same_inputs(tmp_path):
     with pytest.raises(RuntimeError):
         other.get("heldout", boom)
     assert not (tmp_path / "stages" / "heldout.json").exists()
+
+
+def test_stages_of_a_process_that_does_not_write(tmp_path):
+    """Over several processes the others compute each stage with process 0 and save nothing; they
+    get the same JSON form the writer reads back, and read what the writer saved."""
+    import numpy as np
+
+    from salamander_mjx import rundir
+
+    value = {"rows": (np.float32(0.1), np.array([1.5, np.nan]), np.int64(3))}
+    silent = rundir.Stages(tmp_path / "b", {"episodes": 4}, writes=False)
+    assert silent.get("course", lambda: value) == rundir.Stages(tmp_path / "a", {"episodes": 4}).get(
+        "course", lambda: value
+    )
+    assert not (tmp_path / "b").exists()
+    reader = rundir.Stages(tmp_path / "a", {"episodes": 4}, writes=False)
+    assert reader.get("course", lambda: pytest.fail("a saved stage is read, not computed")) == {
+        "rows": [float(np.float32(0.1)), [1.5, None], 3]
+    }

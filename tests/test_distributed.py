@@ -182,3 +182,28 @@ def test_a_training_whose_other_process_dies_ends_with_one_line_and_keeps_its_ch
     from salamander_mjx import checkpoint
 
     assert checkpoint.latest(run / "checkpoints").name == "ckpt_00000002.npz"
+
+
+@pytest.mark.slow
+def test_reproduce_over_two_processes_gives_the_one_process_results(smoke_run, tmp_path):
+    """`experiments.reproduce --quick` on a finished seed (the session's smoke run, copied): its
+    evaluation stages over 2 processes x 1 device give the tables of 1 process x 2 devices; only
+    process 0 writes and prints."""
+    import json
+    import shutil
+
+    res = {}
+    for name in ("one", "two"):
+        runs = tmp_path / name / "runs"
+        shutil.copytree(smoke_run, runs / "seed-0")
+        args = ("--quick", "--seeds", "0", "--no-render", "--out", tmp_path / name / "docs", "--runs", runs)
+        done = [_one_process("experiments.reproduce", *args)] if name == "one" else _launch(
+            "experiments.reproduce", *args
+        )
+        for p in done:
+            assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
+        res[name] = json.loads((tmp_path / name / "docs" / "results" / "results.json").read_text())
+        if name == "two":
+            assert "wrote" in done[0].stdout and "wrote" not in done[1].stdout
+    for key in ("course", "table1", "heldout"):
+        assert res["two"][key] == res["one"][key], key
