@@ -44,7 +44,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from salamander_mjx import constants as C
-from salamander_mjx import cphysics, cpg, robot, servo, terrain
+from salamander_mjx import cphysics, cpg, hostlaws, robot, servo, terrain
 from salamander_mjx import config as config_lib
 from salamander_mjx.config import Config, load_config
 
@@ -171,7 +171,8 @@ class SalamanderEnv(Env):
             np.asarray(m.actuator_forcerange[:, 1], np.float32),
         )
         self.c_physics = (
-            cphysics.CPhysics(self.mj_model, self.idx.contact_geoms, self.cfg.sim.c_threads)
+            cphysics.CPhysics(self.mj_model, self.mjx_model, hostlaws.robot_tables(self),
+                              self.idx.contact_geoms, self.cfg.sim.c_threads)
             if self.cfg.sim.backend == "c"
             else None
         )
@@ -338,13 +339,18 @@ class SalamanderEnv(Env):
         env_first = lambda t: jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), t)  # noqa: E731
         cs_t, (body, limb) = self._cpg_substeps(env_last(u), env_last(state.info["cpg"]), self.n_substeps)
         setpoints = (jnp.moveaxis(body, -1, 1), jnp.moveaxis(limb, -1, 1))  # [n_substeps, num_envs, 6 / 4]
-        data, peak = self._physics_substeps(
-            jax.vmap(self._physics_substep_traced),
-            state.info["terrain"],
-            state.pipeline_state,
-            setpoints,
-            jnp.zeros((action.shape[0], 2), jnp.float32),
-        )
+        if self.c_physics is not None:  # the whole substep loop in one host call for the batch
+            data, peak = jax.vmap(self.c_physics.control_step, in_axes=(0, 0, 1, 1))(
+                state.info["terrain"], state.pipeline_state, *setpoints
+            )
+        else:
+            data, peak = self._physics_substeps(
+                jax.vmap(self._physics_substep_traced),
+                state.info["terrain"],
+                state.pipeline_state,
+                setpoints,
+                jnp.zeros((action.shape[0], 2), jnp.float32),
+            )
         cs = env_first(cs_t)
         return jax.vmap(self._finish_step)(state, params, data, cs, peak)
 
@@ -438,15 +444,12 @@ class SalamanderEnv(Env):
         phases [4] (rad), the mud's state under each foot (`terrain.mud_state`, in `data.userdata`),
         terrain contact properties and mud forces from `data`, then `mjx.step` (sim.backend=mjx) or
         C MuJoCo's `mj_step` (sim.backend=c, `cphysics`)."""
+        if self.c_physics is not None:  # the same laws, compiled for the host (`hostlaws`)
+            return self.c_physics.control_step(tp, data, body_setpoints[None], limb_phase[None])[0]
         ctrl = self.servo_targets_from(body_setpoints, limb_phase, data.qpos)
         ctrl = self.limit_servo_speed(ctrl, data)
         mud = terrain.mud_state(tp, data, self.idx, self.cfg.sim.sim_dt, C.FOOT_RADIUS)
         data = data.replace(ctrl=ctrl, qfrc_applied=self.mud_forces(tp, data), userdata=mud)
-        if self.c_physics is not None:
-            g = self.idx.contact_geoms
-            depth = terrain.contact_depths(tp, self.idx, mud)
-            friction, margin = terrain.contact_properties(tp, data.geom_xpos[g, 1], depth)
-            return self.c_physics.step(data, friction, margin)
         return mjx.step(terrain.apply_to_model(self.mjx_model, tp, self.idx, data), data)
 
     def _integrate(self, u, tp, data, cs, n: int):
@@ -454,9 +457,12 @@ class SalamanderEnv(Env):
         the substeps [2], `_peak`): the CPG's n steps first (it does not depend on the physics), then
         n physics substeps reading their setpoints. `step_batch` runs the same two scans batched."""
         cs, setpoints = self._cpg_substeps(u, cs, n)
-        data, peak = self._physics_substeps(
-            self._physics_substep_traced, tp, data, setpoints, jnp.zeros(2, jnp.float32)
-        )
+        if self.c_physics is not None:  # the whole substep loop in one host call
+            data, peak = self.c_physics.control_step(tp, data, *setpoints)
+        else:
+            data, peak = self._physics_substeps(
+                self._physics_substep_traced, tp, data, setpoints, jnp.zeros(2, jnp.float32)
+            )
         return data, cs, peak
 
     def _cpg_substeps(self, u: cpg.Unpacked, cs: cpg.CPGState, n: int):
