@@ -65,6 +65,15 @@ def _parse(argv):
         help="a second config whose env step is timed beside the first at 256 envs with each backend "
         "(default: mud_v2, the unyielding course before v3; '' to skip)",
     )
+    ap.add_argument(
+        "--training-ratio",
+        type=int,
+        default=None,
+        metavar="ENVS",
+        help="only the issue-34 figures at ENVS envs: bare C MuJoCo (2 threads), the env step with "
+        "sim.backend=c and the training loop while learning (experiments.train with sim.backend=c), "
+        "in env steps/s side by side, bare C measured before and after (~10 min at 1024)",
+    )
     ap.add_argument("overrides", nargs="*", help="config overrides for the baseline model")
     return ap.parse_args(argv)
 
@@ -368,6 +377,46 @@ def _train_figures(overrides, config, backend_rows) -> dict:
     return train
 
 
+def training_ratio(cfg, config: str, overrides, n_envs: int, learning_chunks: int = 4) -> dict:
+    """Bare C MuJoCo, the C-backed env step and the training loop with sim.backend=c at `n_envs`,
+    in env steps/s (one env step = cfg.n_substeps physics substeps), side by side: bare C before
+    and after the other two, the training loop in a fresh `experiments.train` process (its chunks
+    after the first; "learning" = those with updates)."""
+    import numpy as np
+
+    n_sub = cfg.n_substeps
+    w = Workload(cfg, n_sub)
+    bare = [w.c_sps(n_envs, 2) / n_sub]
+    env_c = w.env_sps(n_envs, "c", repeats=3)[0] / n_sub
+    warm = cfg.ddpg.warmup_steps
+    ov = list(overrides) + [
+        "sim.backend=c", f"train.num_envs={n_envs}",
+        f"train.total_env_steps={n_envs * (warm + learning_chunks + 1)}", "train.steps_per_chunk=1",
+        "train.eval_episodes=2", "train.curve_every=1000000", "train.checkpoint_every=1000000",
+    ]
+    with tempfile.TemporaryDirectory() as cache:
+        t = _train_startup(cache, config, ov, n_chunks=warm + learning_chunks, timeout=1800)
+    bare.append(w.c_sps(n_envs, 2) / n_sub)
+    chunks = t.get("chunks", [])[1:]  # the first chunk's figure carries the first call's overheads
+    collect = [c[2] for c in chunks if c[1] == 0]
+    learn = [c[2] for c in chunks if c[1] > 0]
+    med = lambda x: float(np.median(x)) if x else float("nan")  # noqa: E731
+    b = med(bare)
+    out = dict(envs=n_envs, substeps_per_env_step=n_sub, bare_c2_env_steps_per_s=bare,
+               env_c_env_steps_per_s=env_c, train_collect_env_steps_per_s=collect,
+               train_learn_env_steps_per_s=learn,
+               env_c_over_bare=env_c / b, train_learn_over_bare=med(learn) / b, train_error=t.get("error"))
+    print(f"\n{n_envs} envs, env steps/s ({n_sub} substeps each; sim.backend=c; bare C = mujoco.rollout, "
+          "2 threads)")
+    print(f"  bare C MuJoCo              {' / '.join(f'{x:.0f}' for x in bare)}  (before / after)")
+    print(f"  env step, C backend        {env_c:.0f}  -> {env_c / b:.2f} of bare C")
+    print(f"  training loop, collecting  {' / '.join(f'{x:.0f}' for x in collect)}")
+    print(f"  training loop, learning    {' / '.join(f'{x:.0f}' for x in learn)}  -> median "
+          f"{med(learn) / b:.2f} of bare C ({cfg.ddpg.updates_per_step} updates of batch "
+          f"{cfg.ddpg.batch_size} per batched step)")
+    return out
+
+
 def main(argv=None) -> int:
     args = _parse(argv)
     if args.cpu_devices < 1:
@@ -385,6 +434,16 @@ def main(argv=None) -> int:
     cfg = cli_config(args.config, args.overrides)
     if cfg is None:
         return 2
+    if args.training_ratio is not None:
+        if args.training_ratio < 1:
+            print(f"error: --training-ratio={args.training_ratio}: must be >= 1 envs", file=sys.stderr)
+            return 2
+        out = {"training_ratio": training_ratio(cfg, args.config, args.overrides, args.training_ratio)}
+        path = pathlib.Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(out, indent=2))
+        print(f"\nwrote {path}")
+        return 0
     quick = args.quick
     n_steps = 50 if quick else 100
     sizes = [1, 64, 256] if quick else [1, 64, 256, 1024, 4096]

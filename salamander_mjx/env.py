@@ -170,6 +170,11 @@ class SalamanderEnv(Env):
             np.asarray(-m.actuator_biasprm[:, 2], np.float32),
             np.asarray(m.actuator_forcerange[:, 1], np.float32),
         )
+        if self.cfg.sim.backend == "c" and jax.process_count() > 1:
+            raise config_lib.ConfigError(
+                f"sim.backend=c: runs in one process (its C batch steps this process's envs), not over "
+                f"{jax.process_count()} processes; use sim.backend=mjx to run over several processes"
+            )
         self.c_physics = (
             cphysics.CPhysics(self.mj_model, self.mjx_model, hostlaws.robot_tables(self),
                               self.idx.contact_geoms, self.cfg.sim.c_threads)

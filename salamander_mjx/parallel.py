@@ -22,10 +22,17 @@ def env_sharding(devices=None) -> NamedSharding:
     return NamedSharding(Mesh(devices, ("envs",)), PartitionSpec("envs"))
 
 
-def env_devices(num_envs: int) -> list:
+def env_devices(num_envs: int, backend: str = "mjx") -> list:
     """The devices a batch of `num_envs` envs is sharded over: the first g of `jax.devices()`, with
     g the greatest common divisor of num_envs and the device count (all of them when they divide
-    the batch; one device for `--config paper`'s single env on a 2-device machine)."""
+    the batch; one device for `--config paper`'s single env on a 2-device machine).
+
+    With `sim.backend=c` (`backend="c"`) one device: C MuJoCo steps every env of the batch on its
+    own thread pool, and a host callback in a program partitioned over several devices runs on the
+    first while the others wait for it (at 1024 envs past XLA's 40 s rendezvous limit: the program
+    aborted, docs/performance.md)."""
+    if backend == "c":
+        return jax.devices()[:1]
     return jax.devices()[: _gcd(jax.device_count(), num_envs)]
 
 
@@ -124,10 +131,11 @@ def shard_batch(tree, devices=None):
     return jax.lax.with_sharding_constraint(tree, env_sharding(devices))
 
 
-def padded_size(n: int, blocks: int = 1) -> int:
+def padded_size(n: int, blocks: int = 1, n_devices: int | None = None) -> int:
     """The smallest batch >= n per block such that `blocks` equal blocks of it split evenly over
-    the devices: every rollout pads to this (one compiled size, even shards)."""
-    n_dev = jax.device_count()
+    the devices (`n_devices`, default all): every rollout pads to this (one compiled size, even
+    shards)."""
+    n_dev = jax.device_count() if n_devices is None else n_devices
     per = n_dev // _gcd(n_dev, blocks)  # a block size that makes blocks * size a multiple of n_dev
     return -(-n // per) * per
 

@@ -143,12 +143,14 @@ def run(
         keys = jnp.broadcast_to(jax.random.PRNGKey(0), (n, 2))
     if terrain_params is None:
         terrain_params = env.terrain_default.batched(n)
-    size = parallel.padded_size(n, blocks)
+    sharded = env.backend != "c"  # the C backend's batch runs on one device (`parallel.env_devices`)
+    size = parallel.padded_size(n, blocks, None if sharded else 1)
     keys, tp = parallel.pad_envs((keys, terrain_params), size)
     if blocks > 1:  # every block the same starts and terrains
         keys, tp = jax.tree.map(lambda x: jnp.concatenate([x] * blocks), (keys, tp))
-    keys, tp = parallel.shard_envs((keys, tp))
-    if jax.device_count() > 1:  # the weights on every device
+    if sharded:
+        keys, tp = parallel.shard_envs((keys, tp))
+    if sharded and jax.device_count() > 1:  # the weights on every device
         policies = parallel.replicated(policies)
     # Names label tables and plots, not programs: without them, policies of one kind and shape
     # (e.g. PAPER_GROUND and PAPER_MUD, or two trained actors) share one compiled rollout.
@@ -226,7 +228,8 @@ def open_loop(cfg: Config, params, duration_s: float, mud_friction=None, keys=No
     tp = terrain.TerrainParams.from_config(cfg.terrain).batched(n, **terrain_values)
     # One fixed gait per env: a "fixed" policy whose action is batched like the envs (padded alike).
     actions = jnp.broadcast_to(cpg.to_action(params), (n, cpg.N_PARAMS))
-    actions = parallel.pad_envs(actions, parallel.padded_size(n))
+    one = env.backend == "c"  # one device (`parallel.env_devices`), so no padding
+    actions = parallel.pad_envs(actions, parallel.padded_size(n, 1, 1 if one else None))
     n_steps = n_steps_for(env, duration_s)
     res = run(
         env,

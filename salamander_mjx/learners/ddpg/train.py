@@ -221,7 +221,7 @@ def _make_updates(d, hp: learner.Hyperparams, heads, env, devices):
 def make_train(cfg: Config, env) -> TrainFns:
     """Pure training functions for `cfg` on `env` (see module docstring)."""
     n, d, t = cfg.train.num_envs, cfg.ddpg, cfg.train
-    devices = parallel.env_devices(n)  # where the env batch lives (`shardings`), and the minibatch
+    devices = parallel.env_devices(n, env.backend)  # the env batch's (`shardings`), and the minibatch's
     hp = hyperparams(cfg, env.action_spec)
     heads = env.action_spec.tanh_heads
     mu, beta, sigma = noise_params(cfg, env.action_spec)
@@ -300,11 +300,11 @@ def make_train(cfg: Config, env) -> TrainFns:
     return TrainFns(init, chunk, env)
 
 
-def shardings(ts: TrainState):
+def shardings(ts: TrainState, backend: str = "mjx"):
     """Where each leaf of a TrainState lives: env-batched parts (env state, noise, running
     episode stats) sharded over the devices (one CPU device per core; `parallel.env_devices`:
-    as many as divide the batch), the rest replicated."""
-    devices = parallel.env_devices(ts.noise.shape[0])
+    as many as divide the batch, one for the physics backend "c"), the rest replicated."""
+    devices = parallel.env_devices(ts.noise.shape[0], backend)
     if len(devices) == 1:
         one = jax.sharding.SingleDeviceSharding(devices[0])
         return jax.tree.map(lambda _: one, ts)
@@ -315,15 +315,16 @@ def shardings(ts: TrainState):
     return out._replace(**{k: jax.tree.map(lambda _: sh, getattr(ts, k)) for k in names})
 
 
-def place(ts: TrainState) -> TrainState:
+def place(ts: TrainState, backend: str = "mjx") -> TrainState:
     """Commit the state to the devices (`shardings`). Applied to every chunk's input so that its
     placement, and so the compiled chunk, never changes between calls (an uncommitted input
     compiles a second executable). Over several processes, from host copies where a leaf is
     still this process's own (`parallel.place`)."""
-    return parallel.place(ts, shardings(ts))
+    return parallel.place(ts, shardings(ts, backend))
 
 
-def abstract(ts: TrainState):
+def abstract(ts: TrainState, backend: str = "mjx"):
     """Shapes, dtypes and placements of `ts` without waiting for its values: lets the chunk be
     traced and compiled while the state (e.g. the pre-training) is still being computed."""
-    return jax.tree.map(lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), ts, shardings(ts))
+    placed = shardings(ts, backend)
+    return jax.tree.map(lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), ts, placed)

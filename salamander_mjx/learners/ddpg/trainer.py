@@ -228,7 +228,7 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
     actor_shape = jax.eval_shape(
         lambda k: networks.actor_init(k, env.observation_size, env.action_size), k_init
     )
-    abstract = T.abstract(jax.eval_shape(fns.init, k_init, actor_shape))
+    abstract = T.abstract(jax.eval_shape(fns.init, k_init, actor_shape), env.backend)
     start_chunk = 0
     if resume:
         path = run.latest_checkpoint()
@@ -274,7 +274,7 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
             if len(losses)
             else "pre-training: 0 epochs"
         )
-    ts = jax.block_until_ready(T.place(ts))
+    ts = jax.block_until_ready(T.place(ts, env.backend))
     phase["pretrain_wait_s"] = time.time() - t0
     parallel.barrier(f"train-ready-{run.path.name}-{start_chunk}")  # several processes: start together
     ready_s = time.time() - t_launch
@@ -306,7 +306,7 @@ def _train(cfg, run: RunDir, resume: bool, progress: bool, log, stop: StopFlag, 
     try:
         while chunk < n_chunks:
             t0 = time.time()
-            ts, stats = chunk_fn(T.place(ts))
+            ts, stats = chunk_fn(T.place(ts, env.backend))
             stats = jax.tree.map(np.asarray, host(stats))
             chunk += 1
             if first_step_s is None:
