@@ -137,3 +137,29 @@ def test_the_trainer_runs_unchanged_with_the_c_backend(tmp_path):
     rows = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["env_steps"] == 96 and rows[-1]["updates"] > 0
     assert all(r["bad_states"] == 0 for r in rows)
+
+
+def test_the_c_backend_batch_lives_on_one_device_and_refuses_several_processes(monkeypatch):
+    """Its C batch steps every env on MuJoCo's own threads: a 2-device partition of the program put
+    the callback on device 0 and aborted at 1024 envs (docs/performance.md). Over several processes
+    each process would step only its own envs: refused in one line."""
+    from salamander_mjx import parallel
+
+    assert parallel.env_devices(1024, "c") == jax.devices()[:1]
+    assert len(parallel.env_devices(1024, "mjx")) == jax.device_count()
+    monkeypatch.setattr(jax, "process_count", lambda: 2)
+    with pytest.raises(sm.ConfigError, match="sim.backend=c: runs in one process.*sim.backend=mjx"):
+        sm.make_env(sm.load_config("smoke", ["sim.backend=c"]))
+
+
+@pytest.mark.slow  # two rollout programs, one of them never persistently cached (~1 min)
+def test_an_open_loop_rollout_of_an_odd_batch_runs_on_one_device_and_matches_mjx():
+    """A library rollout (3 envs: not a multiple of the test session's devices) with the C backend
+    runs unpadded on one device and walks as far as MJX's (the same starts, converged solvers)."""
+    over = ["sim.ctrl_dt=0.1", "task.episode_length_s=2", "sim.iterations=50", "sim.ls_iterations=50"]
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    out = {b: sm.open_loop(sm.load_config("smoke", over + [f"sim.backend={b}"]), sm.cpg.PAPER_GROUND, 1.0,
+                           keys=keys) for b in ("mjx", "c")}
+    assert out["c"]["progress"].shape == (3,) and out["c"]["xy"].shape == out["mjx"]["xy"].shape
+    assert out["mjx"]["progress"].mean() > 0.05, out["mjx"]["progress"]  # the robots walked
+    np.testing.assert_allclose(out["c"]["progress"], out["mjx"]["progress"], atol=2e-3)
