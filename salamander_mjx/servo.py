@@ -13,8 +13,9 @@ speed. Here, with w_r `robot.servo_rated_speed` and w_0 `robot.servo_no_load_spe
 in the direction of w (motoring); against it (braking) the full T stays available. Where the PD
 torque, clamped to +-T, exceeds what is available, the target is moved so that the actuator's own
 law gives exactly the available torque (ctrl' = q + (tau' + kv qdot) / kp); elsewhere ctrl is
-untouched (bit for bit). The law is applied in JAX before the physics step, so both backends
-(MJX, C) carry it, and it is differentiable almost everywhere. `servo_no_load_speed = 0`
+untouched (bit for bit). The law is applied before each physics step: here in JAX (the MJX
+backend, differentiable almost everywhere) and in its Numba twin for the C backend
+(`hostlaws._servo`, checked against this one in tests/test_hostlaws.py). `servo_no_load_speed = 0`
 switches it off (course v2).
 """
 
