@@ -127,6 +127,10 @@ class CPhysics:
                     mud=np.zeros((n, C.MUD_STATE_SIZE)), friction=np.zeros((n, nc, 3)),
                     margin=np.zeros((n, nc)))
 
+    def _sparse_m(self, m_dense) -> np.ndarray:
+        """C's sparse mass-matrix values [n, nM] (float64) from dense matrices [n, nv, nv]."""
+        return np.ascontiguousarray(np.asarray(m_dense, np.float64)[:, self._m_rows, self._m_cols])
+
     def _laws(self, tp, state, fields, m_sparse, mud, body, limb, buf):
         """`hostlaws.before_step` of every env into `buf` (ctrl, qfrc, mud, friction, margin)."""
         r = self.robot
@@ -149,7 +153,7 @@ class CPhysics:
         n = np.shape(qpos)[0]
         f = {k: f64(fields[k]) for k in ("geom_xpos", "subtree_com", "cdof")}
         f["geom_xmat"] = f64(fields["geom_xmat"]).reshape(n, -1, 9)
-        m_sparse = f64(np.asarray(fields["M"])[:, self._m_rows, self._m_cols])
+        m_sparse = self._sparse_m(fields["M"])
         buf = self._buffers(n)
         self._laws(f64(tp_values), {"qpos": f64(qpos), "qvel": f64(qvel)}, f, m_sparse, f64(mud),
                    f64(body_setpoints), f64(limb_phase), buf)
@@ -163,7 +167,7 @@ class CPhysics:
         n = math.prod(lead)
         flat = lambda x: np.asarray(x, np.float64).reshape((n,) + np.shape(x)[len(lead):])  # noqa: E731
         fields = dict(zip(_DERIVED_IN, (flat(x) for x in rest[: len(_DERIVED_IN)])))
-        m_sparse = np.ascontiguousarray(fields.pop("M")[:, self._m_rows, self._m_cols])
+        m_sparse = self._sparse_m(fields.pop("M"))
         fields["geom_xmat"] = fields["geom_xmat"].reshape(n, -1, 9)
         # [n_substeps, n, 6 / 4], each substep's slice contiguous
         body, limb = (np.ascontiguousarray(np.moveaxis(flat(x), 1, 0)) for x in rest[len(_DERIVED_IN):])

@@ -344,18 +344,7 @@ class SalamanderEnv(Env):
         env_first = lambda t: jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), t)  # noqa: E731
         cs_t, (body, limb) = self._cpg_substeps(env_last(u), env_last(state.info["cpg"]), self.n_substeps)
         setpoints = (jnp.moveaxis(body, -1, 1), jnp.moveaxis(limb, -1, 1))  # [n_substeps, num_envs, 6 / 4]
-        if self.c_physics is not None:  # the whole substep loop in one host call for the batch
-            data, peak = jax.vmap(self.c_physics.control_step, in_axes=(0, 0, 1, 1))(
-                state.info["terrain"], state.pipeline_state, *setpoints
-            )
-        else:
-            data, peak = self._physics_substeps(
-                jax.vmap(self._physics_substep_traced),
-                state.info["terrain"],
-                state.pipeline_state,
-                setpoints,
-                jnp.zeros((action.shape[0], 2), jnp.float32),
-            )
+        data, peak = self._substeps(state.info["terrain"], state.pipeline_state, setpoints, batched=True)
         cs = env_first(cs_t)
         return jax.vmap(self._finish_step)(state, params, data, cs, peak)
 
@@ -462,13 +451,19 @@ class SalamanderEnv(Env):
         the substeps [2], `_peak`): the CPG's n steps first (it does not depend on the physics), then
         n physics substeps reading their setpoints. `step_batch` runs the same two scans batched."""
         cs, setpoints = self._cpg_substeps(u, cs, n)
-        if self.c_physics is not None:  # the whole substep loop in one host call
-            data, peak = self.c_physics.control_step(tp, data, *setpoints)
-        else:
-            data, peak = self._physics_substeps(
-                self._physics_substep_traced, tp, data, setpoints, jnp.zeros(2, jnp.float32)
-            )
+        data, peak = self._substeps(tp, data, setpoints, batched=False)
         return data, cs, peak
+
+    def _substeps(self, tp, data, setpoints, batched: bool):
+        """The physics substeps reading the CPG's setpoints (body [n, ..., 6], limb [n, ..., 4]; the
+        env axis second when `batched`): (data, peak [..., 2]). MJX: one scan of the traced
+        physics substep; the C backend: one host call for the whole loop (`cphysics`)."""
+        if self.c_physics is not None:
+            step = self.c_physics.control_step
+            return (jax.vmap(step, in_axes=(0, 0, 1, 1)) if batched else step)(tp, data, *setpoints)
+        substep = jax.vmap(self._physics_substep_traced) if batched else self._physics_substep_traced
+        peak = jnp.zeros(data.qpos.shape[:1] + (2,) if batched else (2,), jnp.float32)
+        return self._physics_substeps(substep, tp, data, setpoints, peak)
 
     def _cpg_substeps(self, u: cpg.Unpacked, cs: cpg.CPGState, n: int):
         """`n` CPG steps of sim_dt in one scan: the final state and each substep's body setpoints
