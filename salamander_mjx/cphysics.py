@@ -44,7 +44,7 @@ from mujoco import batch as mj_batch
 from mujoco import mjx
 
 from salamander_mjx import constants as C
-from salamander_mjx import hostlaws, terrain
+from salamander_mjx import cpg, hostlaws, terrain
 
 # Fields of the forward pass copied back (MjData names; xmat and geom_xmat are [.., 9] in C).
 _DERIVED = ("xpos", "xmat", "xipos", "geom_xpos", "geom_xmat", "subtree_com", "cvel", "cdof",
@@ -54,6 +54,8 @@ _INPUTS = ("ctrl", "qfrc_applied")
 # The incoming forward-pass fields the first substep's laws read (M: dense [nv, nv] from JAX).
 _DERIVED_IN = ("geom_xpos", "geom_xmat", "subtree_com", "cdof", "M")
 _OUT = _STATE + _INPUTS + _DERIVED + ("userdata", "peak")
+# The CPG's parameters (`cpg.Unpacked` fields) when the host runs the CPG too (`cpg_control_step`).
+_CPG_IN = ("nu", "R", "rho", "eps", "w_in", "phi_in")
 _DIVERGED = np.array([int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
                                        mujoco.mjtWarning.mjWARN_BADQVEL)])
 
@@ -78,10 +80,12 @@ class CPhysics:
       contact_geoms: [n] ids of the geoms whose friction and margin the terrain sets per env (the
         bellies, then the feet: `robot.belly_geoms`, `robot.foot_geoms`).
       nthread: threads of the C batch (0: one per CPU core).
+      cpg_integrator: "rk4" or "euler", the CPG's integrator in `cpg_control_step` (cpg.integrator).
+      limb_gain: g of the limb setpoints g theta (cpg.limb_gain).
     """
 
     def __init__(self, mj_model: mujoco.MjModel, mjx_model, robot: hostlaws.Robot, contact_geoms,
-                 nthread: int = 0):
+                 nthread: int = 0, cpg_integrator: str = "rk4", limb_gain: float = 1.0):
         self.model = mj_model
         self.mjx_model = mjx_model
         self.robot = robot
@@ -89,6 +93,10 @@ class CPhysics:
         if not np.array_equal(self.contact_geoms, np.concatenate([robot.belly_geoms, robot.foot_geoms])):
             raise ValueError("contact_geoms must be the belly geoms, then the foot geoms (hostlaws)")
         self.nthread = int(nthread)
+        if cpg_integrator not in ("rk4", "euler"):
+            raise ValueError(f"cpg_integrator={cpg_integrator!r}: must be 'rk4' or 'euler'")
+        self.cpg_integrator, self.limb_gain = cpg_integrator, float(limb_gain)
+        self._cpg_calls: dict[int, object] = {}
         self._batches: dict[int, tuple] = {}
         # A Batch (and Numba's thread pool) must not be used from two threads at once.
         self._lock = threading.Lock()
@@ -165,24 +173,46 @@ class CPhysics:
         and limb phases [.., n_substeps, 4]."""
         lead = qpos.shape[:-1]
         n = math.prod(lead)
-        flat = lambda x: np.asarray(x, np.float64).reshape((n,) + np.shape(x)[len(lead):])  # noqa: E731
-        fields = dict(zip(_DERIVED_IN, (flat(x) for x in rest[: len(_DERIVED_IN)])))
+        # [n_substeps, n, 6 / 4], each substep's slice contiguous
+        setpoints = rest[len(_DERIVED_IN):]
+        body, limb = (np.ascontiguousarray(np.moveaxis(_flat(x, lead), 1, 0)) for x in setpoints)
+        return self._substep_loop(lead, n, tp_values, time, qpos, qvel, warm, userdata,
+                                  rest[: len(_DERIVED_IN)], body, limb)
+
+    def _host_cpg_control_step(self, n_substeps, tp_values, time, qpos, qvel, warm, userdata, *rest):
+        """The CPG's n_substeps steps (`hostlaws.cpg_substeps`), then the substep loop reading their
+        setpoints; rest: the incoming forward-pass fields (`_DERIVED_IN`, M dense), then the CPG's
+        fields (`_CPG_IN`). Returns the loop's outputs, then the CPG state (phase, amplitude, rate)."""
+        lead = qpos.shape[:-1]
+        n = math.prod(lead)
+        nu, R, rho, eps, w_in, phi_in, phase, amplitude, rate = (
+            np.ascontiguousarray(_flat(x, lead)) for x in rest[len(_DERIVED_IN):])
+        body, limb = np.empty((n_substeps, n, 6)), np.empty((n_substeps, n, 4))
+        hostlaws.cpg_substeps(nu, R, rho, eps, w_in, phi_in, phase, amplitude, rate, self.robot.sim_dt,
+                              self.cpg_integrator == "rk4", self.limb_gain, body, limb)
+        out = self._substep_loop(lead, n, tp_values, time, qpos, qvel, warm, userdata,
+                                 rest[: len(_DERIVED_IN)], body, limb)
+        state = (phase, amplitude, rate)
+        return out + tuple(np.asarray(x, np.float32).reshape(lead + (cpg.N_OSC,)) for x in state)
+
+    def _substep_loop(self, lead, n, tp_values, time, qpos, qvel, warm, userdata, fields_in, body, limb):
+        """Every substep of every env (n of them, batch shape `lead`) reading body [n_substeps, n, 6]
+        and limb [n_substeps, n, 4]: the laws, `mj_step`, the peak speeds; the outputs of `_OUT`."""
+        fields = dict(zip(_DERIVED_IN, (_flat(x, lead) for x in fields_in)))
         m_sparse = self._sparse_m(fields.pop("M"))
         fields["geom_xmat"] = fields["geom_xmat"].reshape(n, -1, 9)
-        # [n_substeps, n, 6 / 4], each substep's slice contiguous
-        body, limb = (np.ascontiguousarray(np.moveaxis(flat(x), 1, 0)) for x in rest[len(_DERIVED_IN):])
-        tp = np.ascontiguousarray(flat(tp_values))
-        mud = np.ascontiguousarray(flat(userdata))
+        tp = np.ascontiguousarray(_flat(tp_values, lead))
+        mud = np.ascontiguousarray(_flat(userdata, lead))
         peak = np.zeros((n, 2))
         failed = np.zeros(n, bool)
         g = self.contact_geoms
         r = self.robot
         with self._lock:
             b, v, buf = self._batch(n)
-            v["time"][:] = flat(time)
-            v["qpos"][:] = flat(qpos)
-            v["qvel"][:] = flat(qvel)
-            v["qacc_warmstart"][:] = flat(warm)
+            v["time"][:] = _flat(time, lead)
+            v["qpos"][:] = _flat(qpos, lead)
+            v["qvel"][:] = _flat(qvel, lead)
+            v["qacc_warmstart"][:] = _flat(warm, lead)
             # The first substep reads the incoming state's forward pass; later ones the batch's own.
             for k in range(body.shape[0]):
                 self._laws(tp, v, fields, m_sparse, mud, body[k], limb[k], buf)
@@ -214,30 +244,64 @@ class CPhysics:
     # ----- JAX side -----------------------------------------------------------------------
     def _make_control_step(self):
         shapes = tuple(jax.ShapeDtypeStruct(self._shapes[f], jnp.float32) for f in _OUT)
-
-        @jax.custom_jvp
-        def raw(*args):
-            return jax.pure_callback(self._host_control_step, shapes, *args, vmap_method="broadcast_all")
-
-        @raw.defjvp
-        def _refuse(primals, tangents):
-            raise CBackendGradientError(GRADIENT_MESSAGE)
+        raw = _host_call(self._host_control_step, shapes)
 
         def control_step(tp, data: mjx.Data, body_setpoints: jax.Array, limb_phase: jax.Array):
             """The physics substeps of one control step of one env (vmap for a batch) from `data`,
             with the CPG's body setpoints [n_substeps, 6] and limb phases [n_substeps, 4] (rad):
             (data after the last substep, the peak |qvel| and girdle speed over them [2])."""
-            tp_values = jnp.stack([jnp.asarray(getattr(tp, f), jnp.float32) for f in terrain.FIELDS])
-            fields_in = [getattr(data, f) for f in _DERIVED_IN if f != "M"]
-            m_dense = mjx.full_m(self.mjx_model, data)
-            outs = raw(tp_values, data.time, data.qpos, data.qvel, data.qacc_warmstart, data.userdata,
-                       *fields_in, m_dense, body_setpoints, limb_phase)
-            new = dict(zip(_OUT, outs))
-            peak = new.pop("peak")
-            m_sparse = new.pop("M")
-            m_dense = jnp.concatenate([m_sparse, jnp.zeros((1,), m_sparse.dtype)])[self._m_index]
-            new["xmat"] = new["xmat"].reshape(data.xmat.shape)
-            new["geom_xmat"] = new["geom_xmat"].reshape(data.geom_xmat.shape)
-            return data.replace(**new, _impl=data._impl.replace(M=m_dense)), peak
+            return self._unpack(data, raw(*self._inputs(tp, data), body_setpoints, limb_phase))
 
         return control_step
+
+    def cpg_control_step(self, tp, data: mjx.Data, u: cpg.Unpacked, cs: cpg.CPGState, n_substeps: int):
+        """One control step of one env (vmap for a batch) with the CPG on the host too: n_substeps
+        CPG steps of sim_dt from `cs` with the parameters `u` (`hostlaws.cpg_substeps`, float64: the
+        same equations as `cpg.step`), then the physics substeps reading their setpoints. Returns
+        (data after the last substep, the CPG state after it, the peak |qvel| and girdle speed [2])."""
+        n_substeps = int(n_substeps)
+        if n_substeps not in self._cpg_calls:
+            osc = jax.ShapeDtypeStruct((cpg.N_OSC,), jnp.float32)
+            shapes = tuple(jax.ShapeDtypeStruct(self._shapes[f], jnp.float32) for f in _OUT) + (osc,) * 3
+            self._cpg_calls[n_substeps] = _host_call(
+                lambda *a: self._host_cpg_control_step(n_substeps, *a), shapes)
+        outs = self._cpg_calls[n_substeps](*self._inputs(tp, data), *(jnp.asarray(getattr(u, f), jnp.float32)
+                                                                      for f in _CPG_IN), *cs)
+        data, peak = self._unpack(data, outs[: len(_OUT)])
+        return data, cpg.CPGState(*outs[len(_OUT):]), peak
+
+    def _inputs(self, tp, data: mjx.Data) -> tuple:
+        """What the host call reads of one env's state (module docstring), before the CPG's part."""
+        tp_values = jnp.stack([jnp.asarray(getattr(tp, f), jnp.float32) for f in terrain.FIELDS])
+        fields_in = [getattr(data, f) for f in _DERIVED_IN if f != "M"]
+        return (tp_values, data.time, data.qpos, data.qvel, data.qacc_warmstart, data.userdata, *fields_in,
+                mjx.full_m(self.mjx_model, data))
+
+    def _unpack(self, data: mjx.Data, outs) -> tuple:
+        """(data with the host call's `_OUT` fields, peak [2])."""
+        new = dict(zip(_OUT, outs))
+        peak = new.pop("peak")
+        m_sparse = new.pop("M")
+        m_dense = jnp.concatenate([m_sparse, jnp.zeros((1,), m_sparse.dtype)])[self._m_index]
+        new["xmat"] = new["xmat"].reshape(data.xmat.shape)
+        new["geom_xmat"] = new["geom_xmat"].reshape(data.geom_xmat.shape)
+        return data.replace(**new, _impl=data._impl.replace(M=m_dense)), peak
+
+
+def _flat(x, lead) -> np.ndarray:
+    """x [*lead, ...] as float64 [prod(lead), ...]."""
+    return np.asarray(x, np.float64).reshape((math.prod(lead),) + np.shape(x)[len(lead):])
+
+
+def _host_call(fn, shapes):
+    """`fn` as a `jax.pure_callback` (batch axes broadcast) that refuses differentiation."""
+
+    @jax.custom_jvp
+    def raw(*args):
+        return jax.pure_callback(fn, shapes, *args, vmap_method="broadcast_all")
+
+    @raw.defjvp
+    def _refuse(primals, tangents):
+        raise CBackendGradientError(GRADIENT_MESSAGE)
+
+    return raw

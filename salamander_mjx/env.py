@@ -177,7 +177,8 @@ class SalamanderEnv(Env):
             )
         self.c_physics = (
             cphysics.CPhysics(self.mj_model, self.mjx_model, hostlaws.robot_tables(self),
-                              self.idx.contact_geoms, self.cfg.sim.c_threads)
+                              self.idx.contact_geoms, self.cfg.sim.c_threads, self.cfg.cpg.integrator,
+                              self.cfg.cpg.limb_gain)
             if self.cfg.sim.backend == "c"
             else None
         )
@@ -335,17 +336,14 @@ class SalamanderEnv(Env):
         one scan with the env axis last (`cpg` takes batch axes after the oscillator axis: each op
         is then a contiguous vector over the envs), giving each substep's body setpoints and limb
         phases; then one scan over substeps of the batched physics substep (servo law, terrain,
-        mud, physics) reads them. The same computation as `vmap(step)` (tests/test_env.py), and
-        the same traced physics substep (traced once per env, `__init__`)."""
+        mud, physics) reads them (the C backend: one host call for both, `_integrate`). The same
+        computation as `vmap(step)` (tests/test_env.py), and the same traced physics substep
+        (traced once per env, `__init__`)."""
         state = jax.vmap(self._episode_start)(state)
         params = jax.vmap(cpg.from_action)(action)
         u = jax.vmap(lambda p: cpg.unpack(p, self.cfg.cpg))(params)
-        env_last = lambda t: jax.tree.map(lambda x: jnp.moveaxis(x, 0, -1), t)  # noqa: E731
-        env_first = lambda t: jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), t)  # noqa: E731
-        cs_t, (body, limb) = self._cpg_substeps(env_last(u), env_last(state.info["cpg"]), self.n_substeps)
-        setpoints = (jnp.moveaxis(body, -1, 1), jnp.moveaxis(limb, -1, 1))  # [n_substeps, num_envs, 6 / 4]
-        data, peak = self._substeps(state.info["terrain"], state.pipeline_state, setpoints, batched=True)
-        cs = env_first(cs_t)
+        data, cs, peak = self._integrate(u, state.info["terrain"], state.pipeline_state, state.info["cpg"],
+                                         self.n_substeps, batched=True)
         return jax.vmap(self._finish_step)(state, params, data, cs, peak)
 
     def _finish_step(
@@ -446,21 +444,29 @@ class SalamanderEnv(Env):
         data = data.replace(ctrl=ctrl, qfrc_applied=self.mud_forces(tp, data), userdata=mud)
         return mjx.step(terrain.apply_to_model(self.mjx_model, tp, self.idx, data), data)
 
-    def _integrate(self, u, tp, data, cs, n: int):
-        """`n` physics substeps of one env: (data, cpg state, the peak |qvel| and girdle speed over
-        the substeps [2], `_peak`): the CPG's n steps first (it does not depend on the physics), then
-        n physics substeps reading their setpoints. `step_batch` runs the same two scans batched."""
-        cs, setpoints = self._cpg_substeps(u, cs, n)
-        data, peak = self._substeps(tp, data, setpoints, batched=False)
-        return data, cs, peak
+    def _integrate(self, u, tp, data, cs, n: int, batched: bool = False):
+        """`n` physics substeps of one env, or of a batch (every leaf [num_envs, ...]) when `batched`:
+        (data, cpg state, the peak |qvel| and girdle speed over the substeps [2], `_peak`). MJX: the
+        CPG's n steps first in one scan (it does not depend on the physics), then one scan of the
+        physics substeps reading their setpoints. The C backend: one host call runs both
+        (`cphysics.CPhysics.cpg_control_step`: the same equations, compiled for the host)."""
+        if self.c_physics is not None:
+            step = lambda tp, d, u, c: self.c_physics.cpg_control_step(tp, d, u, c, n)  # noqa: E731
+            data, cs, peak = (jax.vmap(step) if batched else step)(tp, data, u, cs)
+            return data, cs, peak
+        if not batched:
+            cs, setpoints = self._cpg_substeps(u, cs, n)
+            data, peak = self._substeps(tp, data, setpoints, batched=False)
+            return data, cs, peak
+        env_last = lambda t: jax.tree.map(lambda x: jnp.moveaxis(x, 0, -1), t)  # noqa: E731
+        cs_t, (body, limb) = self._cpg_substeps(env_last(u), env_last(cs), n)
+        setpoints = (jnp.moveaxis(body, -1, 1), jnp.moveaxis(limb, -1, 1))  # [n, num_envs, 6 / 4]
+        data, peak = self._substeps(tp, data, setpoints, batched=True)
+        return data, jax.tree.map(lambda x: jnp.moveaxis(x, -1, 0), cs_t), peak
 
     def _substeps(self, tp, data, setpoints, batched: bool):
-        """The physics substeps reading the CPG's setpoints (body [n, ..., 6], limb [n, ..., 4]; the
-        env axis second when `batched`): (data, peak [..., 2]). MJX: one scan of the traced
-        physics substep; the C backend: one host call for the whole loop (`cphysics`)."""
-        if self.c_physics is not None:
-            step = self.c_physics.control_step
-            return (jax.vmap(step, in_axes=(0, 0, 1, 1)) if batched else step)(tp, data, *setpoints)
+        """The MJX physics substeps reading the CPG's setpoints (body [n, ..., 6], limb [n, ..., 4]; the
+        env axis second when `batched`): one scan of the traced physics substep; (data, peak [..., 2])."""
         substep = jax.vmap(self._physics_substep_traced) if batched else self._physics_substep_traced
         peak = jnp.zeros(data.qpos.shape[:1] + (2,) if batched else (2,), jnp.float32)
         return self._physics_substeps(substep, tp, data, setpoints, peak)

@@ -4,7 +4,9 @@
 the servo law and torque-speed envelope (`env.servo_targets_from`, `servo.limit_speed`), the mud's
 state under the feet (`terrain.mud_state`), the mud forces (`terrain.mud_forces`), the contact
 properties (`terrain.contact_properties`, `contact_depths`), then C MuJoCo's batched `mj_step`, then
-the peak speeds the bad-state guard reads (`env._peak`). This module is those equations written per
+the peak speeds the bad-state guard reads (`env._peak`); before the loop, the CPG's setpoints for all
+substeps (`cpg.step`, `cpg.body_setpoints`, `cpg.limb_phase`: it does not depend on the physics).
+This module is those equations written per
 env in float64 and compiled with Numba (`prange` over the envs), so that one substep's laws cost
 about as much as a few C function calls instead of a pass of XLA or numpy over [num_envs, ...]
 arrays (docs/performance.md). The JAX functions named above stay the reference: the MJX backend
@@ -25,7 +27,7 @@ import numba
 import numpy as np
 
 from salamander_mjx import constants as C
-from salamander_mjx import terrain
+from salamander_mjx import cpg, terrain
 
 _F = {f: i for i, f in enumerate(terrain.FIELDS)}
 _MUD_START, _MUD_END, _WIDTH = _F["mud_start"], _F["mud_end"], _F["transition_width"]
@@ -36,6 +38,9 @@ _U_CRIT, _M_BREAK, _TAU = _F["mud_critical_speed"], _F["mud_breakdown_exponent"]
 _B_FOOT, _B_NORMAL, _B_TANGENT = _F["mud_drag_foot"], _F["mud_drag_normal"], _F["mud_drag_tangential"]
 _RAMP = terrain.RAMP_WIDTHS
 _TWO_PI = 2.0 * math.pi
+_INCOMING = np.asarray(cpg.INCOMING, np.int64)  # [20, MAX_INCOMING] the sender of each incoming edge
+_BODY_JOINT_PAIR = np.asarray(cpg.BODY_JOINT_PAIR, np.int64)
+_N_OSC, _N_IN, _N_BODY = cpg.N_OSC, cpg.MAX_INCOMING, cpg.N_BODY_OSC // 2
 
 
 class Robot(NamedTuple):
@@ -255,6 +260,71 @@ def _contact(tp, geom_xpos, mud, belly, feet, friction, margin):
             f = i - n_link
             depth = _structure_depth(tp, mud[f]) + mud[n_feet + f]
         margin[i] = -depth * s
+
+
+# ----- the CPG (cpg.py) ----------------------------------------------------------------------------
+@numba.njit(cache=True, inline="always")
+def _cpg_derivative(nu, R, rho, w, cos_phi, sin_phi, th, r, rd, d_th, d_r, d_rd, s, c):
+    """`cpg.derivative` of one env into d_th, d_r, d_rd [20]; s, c: [20] work arrays. The coupling
+    sin(theta_j - theta_i + phi) is expanded with the angle-sum identities, so one step evaluates
+    20 sines and cosines instead of one sine per edge (the same value up to rounding)."""
+    for i in range(_N_OSC):
+        s[i] = math.sin(th[i])
+        c[i] = math.cos(th[i])
+    for i in range(_N_OSC):
+        acc = 0.0
+        for m in range(_N_IN):
+            j = _INCOMING[i, m]
+            sin_d = s[j] * c[i] - c[j] * s[i]  # sin(theta_j - theta_i)
+            cos_d = c[j] * c[i] + s[j] * s[i]
+            acc += w[i, m] * r[j] * (sin_d * cos_phi[i, m] + cos_d * sin_phi[i, m])
+        d_th[i] = _TWO_PI * nu[i] + acc
+        d_r[i] = rd[i]
+        d_rd[i] = rho * (0.25 * rho * (R[i] - r[i]) - rd[i])
+
+
+@numba.njit(cache=True, parallel=True)
+def cpg_substeps(nu, R, rho, eps, w_in, phi_in, phase, amplitude, rate, dt, rk4, gain, body, limb):
+    """`SalamanderEnv._cpg_substeps` for every env: body.shape[0] CPG steps of dt [s] (RK4, or forward
+    Euler when not rk4) from the state (phase, amplitude, rate [n, 20], updated in place), writing each
+    step's body setpoints into body [n_substeps, n, 6] and limb phases (g theta mod 2 pi) into limb
+    [n_substeps, n, 4]. nu, R [n, 20], rho [n], eps [n, 6], w_in, phi_in [n, 20, MAX_INCOMING]: the
+    fields of `cpg.Unpacked`."""
+    n, n_sub = nu.shape[0], body.shape[0]
+    for e in numba.prange(n):
+        th, r, rd = phase[e], amplitude[e], rate[e]
+        cos_phi, sin_phi = np.cos(phi_in[e]), np.sin(phi_in[e])
+        k = np.empty((4, 3, _N_OSC))
+        mid = np.empty((3, _N_OSC))
+        s, c = np.empty(_N_OSC), np.empty(_N_OSC)
+        for t in range(n_sub):
+            _cpg_derivative(nu[e], R[e], rho[e], w_in[e], cos_phi, sin_phi, th, r, rd,
+                            k[0, 0], k[0, 1], k[0, 2], s, c)
+            if rk4:
+                for stage in range(1, 4):
+                    h = dt if stage == 3 else 0.5 * dt
+                    for i in range(_N_OSC):
+                        mid[0, i] = th[i] + h * k[stage - 1, 0, i]
+                        mid[1, i] = r[i] + h * k[stage - 1, 1, i]
+                        mid[2, i] = rd[i] + h * k[stage - 1, 2, i]
+                    _cpg_derivative(nu[e], R[e], rho[e], w_in[e], cos_phi, sin_phi, mid[0], mid[1], mid[2],
+                                    k[stage, 0], k[stage, 1], k[stage, 2], s, c)
+                for i in range(_N_OSC):
+                    for q in range(3):
+                        mid[q, i] = dt / 6.0 * (k[0, q, i] + 2.0 * k[1, q, i] + 2.0 * k[2, q, i] + k[3, q, i])
+                    th[i] = (th[i] + mid[0, i]) % _TWO_PI
+                    r[i] += mid[1, i]
+                    rd[i] += mid[2, i]
+            else:
+                for i in range(_N_OSC):
+                    th[i] = (th[i] + dt * k[0, 0, i]) % _TWO_PI
+                    r[i] += dt * k[0, 1, i]
+                    rd[i] += dt * k[0, 2, i]
+            for j in range(_BODY_JOINT_PAIR.shape[0]):
+                a, b = _BODY_JOINT_PAIR[j], _BODY_JOINT_PAIR[j] + _N_BODY
+                body[t, e, j] = eps[e, j] * (r[a] * (1.0 + math.cos(th[a])) - r[b] * (1.0 + math.cos(th[b])))
+            for j in range(limb.shape[2]):
+                limb[t, e, j] = (gain * th[_N_OSC - limb.shape[2] + j]) % _TWO_PI
 
 
 # ----- a batch -----------------------------------------------------------------------------------------
