@@ -127,7 +127,10 @@ class Workload:
         dt = _median_time(lambda: jax.block_until_ready(f(d0)))
         return n_envs * self.n_steps / dt, compile_s
 
-    def c_sps(self, n_envs, nthread):
+    def c_sps(self, n_envs, nthread, start=None):
+        """Bare C MuJoCo (`mujoco.rollout`, nthread threads) with the open-loop gait's controls:
+        physics substeps/s, from the model's rest pose or, with `start`, from each env's state in
+        an env batch state (`step_batch`'s; n_envs of them)."""
         import mujoco
         import numpy as np
         from mujoco import rollout
@@ -139,16 +142,31 @@ class Workload:
         state = np.zeros(mujoco.mj_stateSize(m, spec))
         mujoco.mj_getState(m, d, state, spec)
         x0 = np.tile(state, (n_envs, 1))
-        ctrl = np.broadcast_to(self.ctrl, (n_envs,) + self.ctrl.shape).copy()
+        if start is not None:
+            p = start.pipeline_state
+            fields = {f: np.asarray(getattr(p, f), np.float64) for f in ("qpos", "qvel", "qacc_warmstart")}
+            times = np.asarray(p.time, np.float64)
+            for e in range(n_envs):
+                d.time = times[e]
+                for f, x in fields.items():
+                    getattr(d, f)[:] = x[e]
+                mujoco.mj_getState(m, d, x0[e], spec)
+            # each env's limbs driven on from where they are (the gait's targets are cumulative)
+            limb_q = fields["qpos"][:, np.asarray(self.env.idx.limb_qpos)]
+            ctrl = np.broadcast_to(self.ctrl, (n_envs,) + self.ctrl.shape).copy()
+            ctrl[:, :, 6:] += (limb_q - self.ctrl[0, 6:])[:, None, :]
+        else:
+            ctrl = np.broadcast_to(self.ctrl, (n_envs,) + self.ctrl.shape).copy()
         datas = [mujoco.MjData(m) for _ in range(nthread)]
         rollout.rollout(m, datas, x0, ctrl[:, :2])  # warm the pool
         dt = _median_time(lambda: rollout.rollout(m, datas, x0, ctrl))
         return n_envs * self.n_steps / dt
 
-    def env_sps(self, n_envs, backend, sharding=None, repeats=2):
+    def env_sps(self, n_envs, backend, sharding=None, repeats=2, walked=0):
         """The full env step (`step_batch`: CPG, servo law, terrain, mud, physics, reward, guards)
-        with physics backend `backend` ("mjx" or "c"), from the start line with the Table 1 gait:
-        physics substeps/s (n_envs x n_substeps per env step); returns (sps, compile_s)."""
+        with physics backend `backend` ("mjx" or "c"), from the start line with the Table 1 gait
+        (or from where `walked` control steps of it led): physics substeps/s (n_envs x n_substeps
+        per env step); returns (sps, compile_s, the state timed from)."""
         import jax
         import jax.numpy as jnp
 
@@ -168,8 +186,10 @@ class Workload:
         t0 = time.perf_counter()
         jax.block_until_ready(f(s0, a))
         compile_s = time.perf_counter() - t0
+        for _ in range(walked):
+            s0 = f(s0, a)
         dt = _median_time(lambda: jax.block_until_ready(f(s0, a)), repeats)
-        return n_envs * env.n_substeps / dt, compile_s
+        return n_envs * env.n_substeps / dt, compile_s, s0
 
     def env_vs_bare(self, n_envs, n_env_steps):
         """Full env step (CPG, terrain, mud, reward, obs) vs bare mjx.step with the same substeps."""
@@ -388,6 +408,12 @@ def training_ratio(cfg, config: str, overrides, n_envs: int, learning_chunks: in
     w = Workload(cfg, n_sub)
     bare = [w.c_sps(n_envs, 2) / n_sub]
     env_c = w.env_sps(n_envs, "c", repeats=3)[0] / n_sub
+    # The same two from walking states (after `walked` control steps of the gait: most of training's
+    # steps), the bare C rollout starting from the env's own states.
+    walked = 3
+    env_walk, _, s_walk = w.env_sps(n_envs, "c", repeats=3, walked=walked)
+    bare_walk = w.c_sps(n_envs, 2, start=s_walk) / n_sub
+    env_walk /= n_sub
     warm = cfg.ddpg.warmup_steps
     ov = list(overrides) + [
         "sim.backend=c", f"train.num_envs={n_envs}",
@@ -405,11 +431,17 @@ def training_ratio(cfg, config: str, overrides, n_envs: int, learning_chunks: in
     out = dict(envs=n_envs, substeps_per_env_step=n_sub, bare_c2_env_steps_per_s=bare,
                env_c_env_steps_per_s=env_c, train_collect_env_steps_per_s=collect,
                train_learn_env_steps_per_s=learn,
-               env_c_over_bare=env_c / b, train_learn_over_bare=med(learn) / b, train_error=t.get("error"))
+               env_c_over_bare=env_c / b, train_learn_over_bare=med(learn) / b, train_error=t.get("error"),
+               walked_control_steps=walked, bare_c2_walking_env_steps_per_s=bare_walk,
+               env_c_walking_env_steps_per_s=env_walk, env_c_walking_over_bare_walking=env_walk / bare_walk)
     print(f"\n{n_envs} envs, env steps/s ({n_sub} substeps each; sim.backend=c; bare C = mujoco.rollout, "
           "2 threads)")
     print(f"  bare C MuJoCo              {' / '.join(f'{x:.0f}' for x in bare)}  (before / after)")
     print(f"  env step, C backend        {env_c:.0f}  -> {env_c / b:.2f} of bare C")
+    print(f"  from walking states (after {walked} control steps of the Table 1 gait):")
+    print(f"    bare C MuJoCo            {bare_walk:.0f}")
+    print(f"    env step, C backend      {env_walk:.0f}  -> {env_walk / bare_walk:.2f} of bare C "
+          "from the same states")
     print(f"  training loop, collecting  {' / '.join(f'{x:.0f}' for x in collect)}")
     print(f"  training loop, learning    {' / '.join(f'{x:.0f}' for x in learn)}  -> median "
           f"{med(learn) / b:.2f} of bare C ({cfg.ddpg.updates_per_step} updates of batch "
@@ -515,8 +547,8 @@ def main(argv=None) -> int:
     )
     backend_rows = []
     for n in env_sizes:
-        c_env, c_comp = w.env_sps(n, "c")
-        mjx_one, mjx_comp = w.env_sps(n, "mjx", repeats=1 if n >= 1024 else 2)
+        c_env, c_comp, _ = w.env_sps(n, "c")
+        mjx_one, mjx_comp, _ = w.env_sps(n, "mjx", repeats=1 if n >= 1024 else 2)
         mjx_many = (
             w.env_sps(n, "mjx", sharding=sh, repeats=1 if n >= 1024 else 2)[0]
             if sh is not None and n % n_dev == 0

@@ -129,11 +129,11 @@ class CPhysics:
         return self._batches[n]
 
     def _buffers(self, n: int) -> dict:
-        """The laws' outputs for n envs (float64 zeros)."""
+        """The laws' outputs for n envs (float64 zeros) and their work arrays ("work")."""
         nc, nv = len(self.contact_geoms), self.model.nv
         return dict(ctrl=np.zeros((n, self.model.nu)), qfrc=np.zeros((n, nv)),
                     mud=np.zeros((n, C.MUD_STATE_SIZE)), friction=np.zeros((n, nc, 3)),
-                    margin=np.zeros((n, nc)))
+                    margin=np.zeros((n, nc)), work=hostlaws.work_arrays(n, nv))
 
     def _sparse_m(self, m_dense) -> np.ndarray:
         """C's sparse mass-matrix values [n, nM] (float64) from dense matrices [n, nv, nv]."""
@@ -148,6 +148,7 @@ class CPhysics:
             r.point_chain, r.root_body, r.limb_qpos, r.joint_qpos, r.joint_dof, r.kp, r.kv, r.torque,
             r.rated_speed, r.no_load_speed, r.limb_ahead, r.sim_dt, r.link_radius, r.foot_radius,
             buf["ctrl"], buf["qfrc"], buf["mud"], buf["friction"], buf["margin"],
+            *(buf["work"][k] for k in ("jac", "dj", "cmat", "amat", "d", "mv")),
         )
 
     def substep_laws(self, tp_values, qpos, qvel, fields: dict, mud, body_setpoints, limb_phase) -> dict:

@@ -164,7 +164,10 @@ def _mud_state(tp, qvel, geom_xpos, cdof, subtree_com, mud, feet, chain, n_link,
 
 @numba.njit(cache=True)
 def _mud_forces(tp, qvel, geom_xpos, geom_xmat, cdof, subtree_com, m_sparse, m_index, belly, feet, chain,
-                root, h, link_radius, foot_radius, jac, dj, cmat, amat, out):
+                root, h, link_radius, foot_radius, jac, dj, cmat, amat, d, mv, out):
+    """`terrain.mud_forces` of one env into out [nv]; jac, dj [3, nv], cmat, amat [nv, nv], d [3, 3],
+    mv [nv]: work arrays. The Jacobian of a point is zero in the dofs that do not move its body
+    (chain 0): those rows and columns of J^T D J are skipped."""
     nv = qvel.shape[0]
     n_link = belly.shape[0]
     for a in range(nv):
@@ -172,7 +175,6 @@ def _mud_forces(tp, qvel, geom_xpos, geom_xmat, cdof, subtree_com, m_sparse, m_i
         for b in range(nv):
             cmat[a, b] = 0.0
     any_mud = False
-    d = np.empty((3, 3))
     for i in range(n_link + feet.shape[0]):
         g = belly[i] if i < n_link else feet[i - n_link]
         p = geom_xpos[g]
@@ -205,12 +207,15 @@ def _mud_forces(tp, qvel, geom_xpos, geom_xmat, cdof, subtree_com, m_sparse, m_i
             if chain[i, a] == 0.0:
                 continue
             for b in range(nv):
+                if chain[i, b] == 0.0:
+                    continue
                 cmat[a, b] += jac[0, a] * dj[0, b] + jac[1, a] * dj[1, b] + jac[2, a] * dj[2, b]
     if not any_mud:
         return
     # qfrc = -C (M + h C)^-1 M qvel, by Cholesky of M + h C (symmetric positive definite).
     nm = m_sparse.shape[0]
-    mv = np.zeros(nv)
+    for a in range(nv):
+        mv[a] = 0.0
     for a in range(nv):
         for b in range(nv):
             k = m_index[a, b]
@@ -264,13 +269,34 @@ def _contact(tp, geom_xpos, mud, belly, feet, friction, margin):
 
 # ----- the CPG (cpg.py) ----------------------------------------------------------------------------
 @numba.njit(cache=True, inline="always")
-def _cpg_derivative(nu, R, rho, w, cos_phi, sin_phi, th, r, rd, d_th, d_r, d_rd, s, c):
-    """`cpg.derivative` of one env into d_th, d_r, d_rd [20]; s, c: [20] work arrays. The coupling
-    sin(theta_j - theta_i + phi) is expanded with the angle-sum identities, so one step evaluates
-    20 sines and cosines instead of one sine per edge (the same value up to rounding)."""
+def _sincos_small(x):
+    """(sin x, cos x): Taylor polynomials to x^13 / x^14 for |x| <= 1 (error < 1e-12), where a phase
+    increment of one (RK4 stage of a) 5 ms step lies (|x| <= 0.7 over the parameter ranges); libm
+    beyond."""
+    if abs(x) > 1.0:
+        return math.sin(x), math.cos(x)
+    x2 = x * x
+    sin = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (
+        1.0 - x2 / 110.0 * (1.0 - x2 / 156.0))))))
+    cos = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0 * (
+        1.0 - x2 / 132.0 * (1.0 - x2 / 182.0))))))
+    return sin, cos
+
+
+@numba.njit(cache=True, inline="always")
+def _rotate(s, c, delta, s_out, c_out):
+    """sin and cos [20] of theta + delta from those of theta (angle sums: no libm call per step)."""
     for i in range(_N_OSC):
-        s[i] = math.sin(th[i])
-        c[i] = math.cos(th[i])
+        sd, cd = _sincos_small(delta[i])
+        si, ci = s[i], c[i]
+        s_out[i] = si * cd + ci * sd
+        c_out[i] = ci * cd - si * sd
+
+
+@numba.njit(cache=True, inline="always")
+def _cpg_derivative(nu, R, rho, w, cos_phi, sin_phi, s, c, r, rd, d_th, d_r, d_rd):
+    """`cpg.derivative` of one env into d_th, d_r, d_rd [20], from the sines s and cosines c of the
+    phases [20]: sin(theta_j - theta_i + phi) by the angle-sum identities."""
     for i in range(_N_OSC):
         acc = 0.0
         for m in range(_N_IN):
@@ -289,40 +315,47 @@ def cpg_substeps(nu, R, rho, eps, w_in, phi_in, phase, amplitude, rate, dt, rk4,
     Euler when not rk4) from the state (phase, amplitude, rate [n, 20], updated in place), writing each
     step's body setpoints into body [n_substeps, n, 6] and limb phases (g theta mod 2 pi) into limb
     [n_substeps, n, 4]. nu, R [n, 20], rho [n], eps [n, 6], w_in, phi_in [n, 20, MAX_INCOMING]: the
-    fields of `cpg.Unpacked`."""
+    fields of `cpg.Unpacked`.
+
+    The ODE reads the phases only through their sines and cosines: those are taken from libm once
+    per call and carried through every stage and step by rotation (`_rotate`); the phases
+    themselves are advanced as in `cpg.step` for the limb setpoints and the returned state."""
     n, n_sub = nu.shape[0], body.shape[0]
     for e in numba.prange(n):
         th, r, rd = phase[e], amplitude[e], rate[e]
         cos_phi, sin_phi = np.cos(phi_in[e]), np.sin(phi_in[e])
+        s, c = np.sin(th), np.cos(th)
         k = np.empty((4, 3, _N_OSC))
         mid = np.empty((3, _N_OSC))
-        s, c = np.empty(_N_OSC), np.empty(_N_OSC)
+        s_mid, c_mid = np.empty(_N_OSC), np.empty(_N_OSC)
         for t in range(n_sub):
-            _cpg_derivative(nu[e], R[e], rho[e], w_in[e], cos_phi, sin_phi, th, r, rd,
-                            k[0, 0], k[0, 1], k[0, 2], s, c)
+            _cpg_derivative(nu[e], R[e], rho[e], w_in[e], cos_phi, sin_phi, s, c, r, rd,
+                            k[0, 0], k[0, 1], k[0, 2])
             if rk4:
                 for stage in range(1, 4):
                     h = dt if stage == 3 else 0.5 * dt
                     for i in range(_N_OSC):
-                        mid[0, i] = th[i] + h * k[stage - 1, 0, i]
+                        mid[0, i] = h * k[stage - 1, 0, i]
                         mid[1, i] = r[i] + h * k[stage - 1, 1, i]
                         mid[2, i] = rd[i] + h * k[stage - 1, 2, i]
-                    _cpg_derivative(nu[e], R[e], rho[e], w_in[e], cos_phi, sin_phi, mid[0], mid[1], mid[2],
-                                    k[stage, 0], k[stage, 1], k[stage, 2], s, c)
+                    _rotate(s, c, mid[0], s_mid, c_mid)
+                    _cpg_derivative(nu[e], R[e], rho[e], w_in[e], cos_phi, sin_phi, s_mid, c_mid,
+                                    mid[1], mid[2], k[stage, 0], k[stage, 1], k[stage, 2])
                 for i in range(_N_OSC):
                     for q in range(3):
                         mid[q, i] = dt / 6.0 * (k[0, q, i] + 2.0 * k[1, q, i] + 2.0 * k[2, q, i] + k[3, q, i])
-                    th[i] = (th[i] + mid[0, i]) % _TWO_PI
-                    r[i] += mid[1, i]
-                    rd[i] += mid[2, i]
             else:
                 for i in range(_N_OSC):
-                    th[i] = (th[i] + dt * k[0, 0, i]) % _TWO_PI
-                    r[i] += dt * k[0, 1, i]
-                    rd[i] += dt * k[0, 2, i]
+                    for q in range(3):
+                        mid[q, i] = dt * k[0, q, i]
+            _rotate(s, c, mid[0], s, c)
+            for i in range(_N_OSC):
+                th[i] = (th[i] + mid[0, i]) % _TWO_PI
+                r[i] += mid[1, i]
+                rd[i] += mid[2, i]
             for j in range(_BODY_JOINT_PAIR.shape[0]):
                 a, b = _BODY_JOINT_PAIR[j], _BODY_JOINT_PAIR[j] + _N_BODY
-                body[t, e, j] = eps[e, j] * (r[a] * (1.0 + math.cos(th[a])) - r[b] * (1.0 + math.cos(th[b])))
+                body[t, e, j] = eps[e, j] * (r[a] * (1.0 + c[a]) - r[b] * (1.0 + c[b]))
             for j in range(limb.shape[2]):
                 limb[t, e, j] = (gain * th[_N_OSC - limb.shape[2] + j]) % _TWO_PI
 
@@ -331,22 +364,22 @@ def cpg_substeps(nu, R, rho, eps, w_in, phi_in, phase, amplitude, rate, dt, rk4,
 @numba.njit(cache=True, parallel=True)
 def before_step(tp, qpos, qvel, geom_xpos, geom_xmat, cdof, subtree_com, m_sparse, m_index, mud, body, limb,
                 belly, feet, chain, root, limb_qpos, joint_qpos, joint_dof, kp, kv, torque, rated, no_load,
-                ahead, h, link_radius, foot_radius, ctrl, qfrc, mud_out, friction, margin):
+                ahead, h, link_radius, foot_radius, ctrl, qfrc, mud_out, friction, margin,
+                jac, dj, cmat, amat, d, mv):
     """What every env's substep applies before it steps, from its state (module docstring), written
     into ctrl [n, 10], qfrc [n, nv], mud_out [n, 8], friction [n, n_contact, 3], margin [n, n_contact]
-    (the same order as `env.physics_substep`: servo, mud state, mud forces, contact properties)."""
-    n, nv = qpos.shape[0], qvel.shape[1]
+    (the same order as `env.physics_substep`: servo, mud state, mud forces, contact properties).
+    jac, dj [n, 3, nv], cmat, amat [n, nv, nv], d [n, 3, 3], mv [n, nv]: work arrays (`work_arrays`),
+    allocated once per batch rather than per env and substep."""
+    n = qpos.shape[0]
     for e in numba.prange(n):
-        jac = np.empty((3, nv))
-        dj = np.empty((3, nv))
-        cmat = np.empty((nv, nv))
-        amat = np.empty((nv, nv))
         _servo(qpos[e], qvel[e], body[e], limb[e], limb_qpos, joint_qpos, joint_dof, kp, kv, torque, rated,
                no_load, ahead, ctrl[e])
         _mud_state(tp[e], qvel[e], geom_xpos[e], cdof[e], subtree_com[e], mud[e], feet, chain, belly.shape[0],
-                   root, h, foot_radius, jac, mud_out[e])
+                   root, h, foot_radius, jac[e], mud_out[e])
         _mud_forces(tp[e], qvel[e], geom_xpos[e], geom_xmat[e], cdof[e], subtree_com[e], m_sparse[e], m_index,
-                    belly, feet, chain, root, h, link_radius, foot_radius, jac, dj, cmat, amat, qfrc[e])
+                    belly, feet, chain, root, h, link_radius, foot_radius, jac[e], dj[e], cmat[e], amat[e],
+                    d[e], mv[e], qfrc[e])
         _contact(tp[e], geom_xpos[e], mud_out[e], belly, feet, friction[e], margin[e])
 
 
@@ -372,6 +405,12 @@ def update_peak(qvel, cvel, subtree_com, xipos, girdle, root, peak):
             fast = max(fast, math.inf if math.isnan(s) else s)
         peak[e, 0] = max(peak[e, 0], speed)
         peak[e, 1] = max(peak[e, 1], fast)
+
+
+def work_arrays(n: int, nv: int) -> dict:
+    """`before_step`'s work arrays for n envs of nv dofs (float64 scratch), in its argument order."""
+    return dict(jac=np.empty((n, 3, nv)), dj=np.empty((n, 3, nv)), cmat=np.empty((n, nv, nv)),
+                amat=np.empty((n, nv, nv)), d=np.empty((n, 3, 3)), mv=np.empty((n, nv)))
 
 
 def robot_tables(env) -> Robot:
