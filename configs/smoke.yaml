@@ -1,6 +1,8 @@
 # Tiny configuration for tests and notebooks: 4 envs, 6 chunks of 4 steps, a few seconds of CPU.
-# Everything not named here is the default (salamander_mjx/config.py).
+# Everything not named here is the default (salamander_mjx/config.py), except the physics backend:
+# MJX, the differentiable reference the tests check the default C backend against.
 sim:
+  backend: mjx
   ctrl_dt: 0.02
 task:
   episode_length_s: 0.2

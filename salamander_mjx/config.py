@@ -58,9 +58,11 @@ class SimConfig:
                          "MJX and C disagree (docs/performance.md). The mud's drag is implicit in the env "
                          "either way",
                          choices=("implicitfast", "euler"))
-    backend: str = _f("mjx", "physics stepping: mjx (MJX in JAX: differentiable, runs on accelerators) or c "
-                      "(C MuJoCo's batched stepping through a JAX callback: faster on a CPU, no jax.grad; "
-                      "docs/performance.md)", choices=("mjx", "c"))
+    backend: str = _f("c", "physics stepping: c (C MuJoCo's batched stepping with the env's laws compiled "
+                      "for the host, one JAX callback per control step: the CPU default, ~4x MJX's env "
+                      "steps/s here; one process; no jax.grad) or mjx (MJX in JAX: differentiable, runs on "
+                      "accelerators and over several processes; the reference the C backend is tested "
+                      "against; docs/performance.md)", choices=("mjx", "c"))
     c_threads: int = _f(0, "threads of the C backend's batch (0: one per CPU core)", 0, 1024)
     cone: str = _f("elliptic", "friction cone; elliptic is stable at few solver iterations here, pyramidal "
                    "is needed for jax.grad (elliptic gives NaN gradients at zero slip)",
@@ -294,11 +296,11 @@ class DDPGConfig:
 class TrainConfig:
     """Training-loop sizes (static: they change shapes) and schedule."""
 
-    num_envs: int = _f(512,
-                       "parallel salamanders (sharded over as many devices as divide it); 512 x 64 steps "
-                       "fits the 20-minute budget on 2 cores with the v2 course (1024 x 80 took 31 minutes)",
-                       1, 1 << 20)
-    total_env_steps: int = _f(32_768,
+    num_envs: int = _f(1024,
+                       "parallel salamanders (sim.backend=c: one C batch; mjx: sharded over as many devices "
+                       "as divide it); 1024 x 64 steps train in 12-16 minutes on 2 cores with sim.backend=c "
+                       "(512 x 64 with mjx took ~15)", 1, 1 << 20)
+    total_env_steps: int = _f(65_536,
                               "env steps summed over all envs (64 batched steps of 1 s at the default)",
                               1, 1 << 40)
     steps_per_chunk: int = _f(1, "batched env steps per jitted training chunk: the progress bar, the log and "
@@ -450,10 +452,11 @@ def _build(cls, data: dict, prefix: str):
     return cls(**kwargs)
 
 
-DIFFERENTIABLE = ("sim.iterations=1", "sim.cone=pyramidal", "sim.ctrl_dt=0.1")
+DIFFERENTIABLE = ("sim.backend=mjx", "sim.iterations=1", "sim.cone=pyramidal", "sim.ctrl_dt=0.1")
 """The differentiable mode as overrides, for `load_config(name, [*DIFFERENTIABLE, *overrides])`
 (a user's overrides come after it and win; `gradients.require_differentiable` then refuses a
-config jax.grad cannot go through): MJX's solver loop is reverse-differentiable at one iteration,
+config jax.grad cannot go through): the MJX backend (JAX cannot differentiate C MuJoCo), whose
+solver loop is reverse-differentiable at one iteration,
 the elliptic cone gives NaN gradients at zero slip, and 0.1 s control steps keep the backward
 pass's memory in bounds (docs/gradients.md)."""
 

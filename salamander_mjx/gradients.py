@@ -24,7 +24,13 @@ from salamander_mjx.config import Config
 
 
 def require_differentiable(cfg: Config) -> None:
-    """Raise ValueError unless cfg is in the differentiable mode (sim.iterations=1, pyramidal)."""
+    """Raise ValueError unless cfg is in the differentiable mode (`config.DIFFERENTIABLE`: MJX,
+    sim.iterations=1, pyramidal)."""
+    if cfg.sim.backend != "mjx":
+        raise ValueError(
+            f"gradients: sim.backend={cfg.sim.backend!r}; jax.grad goes through the MJX backend only: "
+            "sim.backend=mjx (config.DIFFERENTIABLE sets it)"
+        )
     if cfg.sim.iterations != 1 or cfg.sim.cone != "pyramidal":
         raise ValueError(
             f"gradients: sim.iterations={cfg.sim.iterations}, sim.cone={cfg.sim.cone!r}; jax.grad through "

@@ -18,6 +18,7 @@ from salamander_mjx.runtime import CENSUS_FIELDS, CompileCensus, enable_compilat
 enable_compilation_cache()  # the commands' cache and settings (SALAMANDER_JAX_CACHE)
 
 SMALL = [
+    "sim.backend=mjx",  # the env tests run the MJX reference (the C backend: tests/test_c_backend.py)
     "sim.ctrl_dt=0.02",
     "task.reset_phase_noise=0",
     "task.reset_limb_jitter=0",

@@ -25,5 +25,7 @@ def test_bad_settings_name_the_field(field, value):
 
 
 def test_refuses_a_non_differentiable_config():
+    with pytest.raises(ValueError, match="sim.backend='c'.*sim.backend=mjx"):
+        adaptation.objective(sm.load_config("default"))  # the C backend, the default
     with pytest.raises(ValueError, match="sim.iterations=1"):
-        adaptation.objective(sm.load_config("default"))
+        adaptation.objective(sm.load_config("default", ["sim.backend=mjx"]))

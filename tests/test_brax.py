@@ -44,20 +44,21 @@ def test_brax_agents_settings_match_the_ddpg_budget():
     from salamander_mjx import brax_agents
 
     cfg = sm.load_config("default")
+    n, total = cfg.train.num_envs, cfg.train.total_env_steps  # 1024, 65536
     for agent in ("ppo", "sac"):
         kw = brax_agents.settings(agent, cfg)
-        assert (kw["num_envs"], kw["num_timesteps"], kw["discounting"]) == (512, 32768, cfg.ddpg.gamma)
+        assert (kw["num_envs"], kw["num_timesteps"], kw["discounting"]) == (n, total, cfg.ddpg.gamma)
         assert kw["num_evals"] == 4 + 1 and kw["episode_length"] == 60
     sac = brax_agents.settings("sac", cfg)
     assert (sac["batch_size"], sac["grad_updates_per_step"], sac["min_replay_size"], sac["tau"]) == (
         256,
         256,
-        5 * 512,
+        5 * n,
         cfg.ddpg.tau,
     )
     ppo = brax_agents.settings("ppo", cfg)
     per_update = ppo["batch_size"] * ppo["num_minibatches"] * ppo["unroll_length"]
-    assert per_update % 512 == 0 and 32768 // per_update >= 8  # Brax's own constraint; >= 8 updates
+    assert per_update % n == 0 and total // per_update >= 8  # Brax's own constraint; >= 8 updates
     assert (sac["learning_rate"], ppo["entropy_cost"], ppo["unroll_length"]) == (3e-4, 1e-3, 4)
     with pytest.raises(ValueError, match="agent='td3'.*allowed ppo, sac"):
         brax_agents.settings("td3", cfg)

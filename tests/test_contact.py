@@ -13,7 +13,7 @@ from salamander_mjx import constants as C
 from salamander_mjx import terrain
 from salamander_mjx.config import ConfigError
 
-CFG = sm.load_config("default")
+CFG = sm.load_config("default", ["sim.backend=mjx"])
 R = C.FOOT_RADIUS
 
 

@@ -277,7 +277,7 @@ def test_sinkage_is_deeper_in_mud(small_env, batched_step, batched_reset):
 def test_reset_phase_noise_draws_a_new_start_from_the_env_key():
     """Random CPG start phases: same key, same start; different keys and successive resets differ;
     amplitudes stay 0 so the pose at t = 0 is the rest pose."""
-    cfg = sm.load_config("default", ["sim.ctrl_dt=0.02", "task.reset_phase_noise=3.1416"])
+    cfg = sm.load_config("default", ["sim.backend=mjx", "sim.ctrl_dt=0.02", "task.reset_phase_noise=3.1416"])
     env = sm.make_env(cfg)
     a, b = env.reset(jax.random.PRNGKey(1)), env.reset(jax.random.PRNGKey(1))
     c = env.reset(jax.random.PRNGKey(2))
@@ -332,6 +332,7 @@ def test_outcome_is_set_once_by_the_env(small_env, batched_step, batched_reset):
         sm.load_config(
             "default",
             [
+                "sim.backend=mjx",
                 "task.target_distance=0.1",
                 "task.reset_phase_noise=0",
                 "task.reset_limb_jitter=0",

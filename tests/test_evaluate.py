@@ -133,7 +133,8 @@ def test_trace_limb_angles_are_cumulative_at_one_second_control_steps():
     per step, the wrong way round)."""
     from salamander_mjx import analysis
 
-    cfg = sm.load_config("default", ["task.reset_phase_noise=0", "task.reset_limb_jitter=0"])
+    cfg = sm.load_config("default", ["sim.backend=mjx", "task.reset_phase_noise=0",
+                                     "task.reset_limb_jitter=0"])
     tr = analysis.trace(cfg, "paper_ground", 4.0)
     assert cfg.sim.ctrl_dt == 1.0 and tr["joints"].shape == (5, 10)
     t, sp = cpg.simulate(cpg.PAPER_GROUND, 4.0, cfg.sim.sim_dt)

@@ -20,6 +20,7 @@ def progress_fns():
     cfg = sm.load_config(
         "default",
         [
+            "sim.backend=mjx",
             "sim.iterations=1",
             "sim.cone=pyramidal",
             "sim.ctrl_dt=0.01",
@@ -74,6 +75,8 @@ def test_grad_matches_central_finite_differences(progress_fns, name, eps):
 
 
 def test_outside_the_differentiable_mode_is_refused_in_one_line():
-    cfg = sm.load_config("default")  # iterations 2, elliptic cones
+    with pytest.raises(ValueError, match="sim.backend='c'; jax.grad goes through the MJX backend only"):
+        gradients.mud_progress(sm.load_config("default"), 0.1)  # the C backend, the default
+    cfg = sm.load_config("default", ["sim.backend=mjx"])  # iterations 2, elliptic cones
     with pytest.raises(ValueError, match="sim.iterations=1 and sim.cone=pyramidal"):
         gradients.mud_progress(cfg, 0.1)

@@ -10,7 +10,7 @@ import pytest
 SCRIPT = textwrap.dedent("""
     import jax, jax.numpy as jnp, numpy as np
     import salamander_mjx as sm
-    cfg = sm.load_config("default", ["sim.ctrl_dt=0.005"])  # one physics step per env step
+    cfg = sm.load_config("default", ["sim.backend=mjx", "sim.ctrl_dt=0.005"])  # one mjx.step per env step
     env = sm.make_env(cfg)
     n = 256
     s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))

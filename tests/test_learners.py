@@ -58,10 +58,10 @@ def test_a_new_learner_is_one_class_and_one_register_line(tmp_path, monkeypatch)
 
 
 def test_drive_search_spends_the_budget_and_picks_the_best_candidate():
-    cfg = sm.load_config("default")  # 60 control steps an episode, 32768 env steps
+    cfg = sm.load_config("default")  # 60 control steps an episode, 65536 env steps
     k, m, steps = learners.make("drive_search", cfg)._shape()
-    assert (k, m, steps) == (16, 34, 60) and k * m * steps <= cfg.train.total_env_steps
-    assert learners.make("drive_search", cfg, drives=1000)._shape()[:2] == (546, 1)  # one episode each
+    assert (k, m, steps) == (16, 68, 60) and k * m * steps <= cfg.train.total_env_steps
+    assert learners.make("drive_search", cfg, drives=2000)._shape()[:2] == (1092, 1)  # one episode each
     success = np.array([0.5, 0.9, 0.9, 0.1])
     progress = np.array([3.0, 2.0, 3.5, 4.0])
     assert drive_search._best(success, progress, 4) == 2  # most successes, then the larger progress

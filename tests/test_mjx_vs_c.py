@@ -29,7 +29,7 @@ def _setup(limits: str):
     servos rarely saturate (needed only under implicitfast, see `_saturated`); "default": the
     config's limits on course v2's sticky clay (`configs/mud_v2.yaml`), where the limb servos sit at
     their limit much of the time in mud (in course v3's mud they rarely reach it)."""
-    over = ["sim.iterations=50", "sim.ls_iterations=50"]
+    over = ["sim.backend=mjx", "sim.iterations=50", "sim.ls_iterations=50"]
     if limits == "raised":
         over += ["robot.limb_torque=100", "robot.body_torque=100"]
     cfg = sm.load_config("default" if limits == "raised" else "mud_v2", over)

@@ -16,7 +16,8 @@ SCRIPT = textwrap.dedent("""
     assert jax.device_count() == 2
     # One deterministic start on firm ground, a mud friction per env (data, as in a sweep).
     cfg = sm.load_config(
-        "default", ["sim.ctrl_dt=0.02", "task.reset_phase_noise=0", "task.reset_limb_jitter=0"]
+        "default",
+        ["sim.backend=mjx", "sim.ctrl_dt=0.02", "task.reset_phase_noise=0", "task.reset_limb_jitter=0"],
     )
     env = sm.make_env(cfg)
     n = 4

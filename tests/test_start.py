@@ -11,7 +11,7 @@ from salamander_mjx import cpg
 def test_no_flip_in_the_first_5_s_over_256_random_starts():
     """Random CPG start phases (task.reset_phase_noise = pi, the default); each limb starts at its
     oscillator's angle, so the servos do not swing the limbs round at t = 0 and throw the robot."""
-    cfg = sm.load_config("default")
+    cfg = sm.load_config("default", ["sim.backend=mjx"])
     env = sm.make_env(cfg)
     n, steps = 256, sm.rollout.n_steps_for(env, 5.0)
     action = jnp.broadcast_to(cpg.to_action(cpg.PAPER_GROUND), (n, cpg.N_PARAMS))
@@ -49,7 +49,7 @@ def test_a_stalled_limb_is_never_commanded_backwards():
 def test_terrain_flag_turns_to_mud_at_the_fore_girdle():
     """Mud starting between the fore girdle and the girdle midpoint: the observation already says
     mud (the fore feet are in it) while the girdle midpoint is still on the ground."""
-    cfg = sm.load_config("default")
+    cfg = sm.load_config("default", ["sim.backend=mjx"])
     env = sm.make_env(cfg)
     tp = sm.terrain.TerrainParams.from_config(cfg.terrain)
     s0 = env.reset(jax.random.PRNGKey(0), tp)
@@ -65,7 +65,8 @@ def test_terrain_flag_turns_to_mud_at_the_fore_girdle():
 def test_girdle_speed_guard_checks_every_substep():
     """With task.max_girdle_speed between the girdle's mean speed over a control step and its
     peak within it, the guard fires: it looks at every substep, not at the step's average."""
-    base = sm.load_config("default", ["task.reset_phase_noise=0", "task.reset_limb_jitter=0"])
+    base = sm.load_config("default", ["sim.backend=mjx", "task.reset_phase_noise=0",
+                                      "task.reset_limb_jitter=0"])
     env = sm.make_env(base)
     step = jax.jit(env.step)
     s = env.reset(jax.random.PRNGKey(0))
@@ -81,7 +82,8 @@ def test_girdle_speed_guard_checks_every_substep():
     guarded = sm.make_env(
         sm.load_config(
             "default",
-            ["task.reset_phase_noise=0", "task.reset_limb_jitter=0", f"task.max_girdle_speed={limit}"],
+            ["sim.backend=mjx", "task.reset_phase_noise=0", "task.reset_limb_jitter=0",
+             f"task.max_girdle_speed={limit}"],
         )
     )
     out = jax.jit(guarded.step)(s, a)
