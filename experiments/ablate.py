@@ -57,8 +57,10 @@ def _parse_list(flag: str, text: str, allowed=None, conv=str) -> list:
     return items
 
 
-def report(out: pathlib.Path, doc: pathlib.Path, rows: list[str], seeds: list[int], command: str) -> dict:
-    """Read every finished run under `out`, write out/ablation.json and the table `doc`."""
+def report(out: pathlib.Path, doc: pathlib.Path, rows: list[str], seeds: list[int], command: str,
+           overrides=()) -> dict:
+    """Read every finished run under `out`, write out/ablation.json and the table `doc` (whose header
+    describes the default config with `overrides`, the command's)."""
     from salamander_mjx import ablation
     from salamander_mjx.rundir import RunDir, load_json, save_json
 
@@ -81,7 +83,8 @@ def report(out: pathlib.Path, doc: pathlib.Path, rows: list[str], seeds: list[in
     save_json(book, data)
     head = _commit()
     doc.parent.mkdir(parents=True, exist_ok=True)
-    doc.write_text(ablation.markdown(table, len(seeds), head, command, pending))
+    base = ablation.config_for(ablation.DEFAULT, overrides)
+    doc.write_text(ablation.markdown(table, len(seeds), head, command, pending, base))
     from salamander_mjx import plots
 
     plots.save({doc.with_suffix(".png").name: plots.ablation_rows(table)}, doc.parent)
@@ -111,7 +114,7 @@ def main(argv=None) -> int:
     command = "python -m experiments.ablate" + (f" {' '.join(argv if argv is not None else sys.argv[1:])}")
     command = command.rstrip()
     if args.report_only:
-        report(out, doc, rows, seeds, command)
+        report(out, doc, rows, seeds, command, args.overrides)
         print(f"wrote {doc} and {out}/ablation.json")
         return 0
 
@@ -135,14 +138,14 @@ def main(argv=None) -> int:
         t0 = time.time()
         result = trainer.train_seed(cfg, path, progress=not args.no_progress)
         if result is None:  # stopped by a signal: its checkpoint is saved
-            report(out, doc, rows, seeds, command)
+            report(out, doc, rows, seeds, command, args.overrides)
             print(f"stopped during {name} seed {s}; re-run the same command to resume; wrote {doc}")
             return 0
         if fresh:
             data = (load_json(book) or {}) if book.is_file() else {}
             data.setdefault("commits", {})[f"{name}/seed-{s}"] = code
             save_json(book, data)
-        report(out, doc, rows, seeds, command)
+        report(out, doc, rows, seeds, command, args.overrides)
         print(
             f"{name} seed {s}: success {result['success_rate']:.2f} (s.e. {result['success_se']:.2f}) "
             f"in {(time.time() - t0) / 60:.1f} min; wrote {doc}"

@@ -71,6 +71,10 @@ def test_a_row_reports_spread_collapse_and_critic_flags_from_its_runs():
     assert "gamma 0.9" in line and "gamma 0.99" in line and "-0.18" in line and "1/3" in line
     assert "| default (1 of 3 seeds)" in text
     assert "Not finished when this page was written: tau (seed 0)" in text
+    assert "sim.backend=c, 1024 envs x 64" in " ".join(text.split())  # the default's header
+    old = C.load_config("default", ["sim.backend=mjx", "train.num_envs=512", "train.total_env_steps=32768"])
+    text = ablation.markdown([ref, r], 3, "abc1234", "python -m experiments.ablate", [], old)
+    assert "sim.backend=mjx, 512 envs x 64" in " ".join(text.split())  # the runs' own config
 
 
 def test_report_only_reads_runs_and_writes_the_table(tmp_path):
