@@ -92,7 +92,8 @@ def test_sweep_over_two_processes_gives_the_one_process_rows(tmp_path):
     """A sweep over 2 processes x 1 device writes (process 0 only) the rows of 1 process x 2 devices,
     bitwise: the same program on the same grid, sharded the same way over 2 devices; the grid is
     in mud from the start, at two frictions and two mud critical speeds (4 envs, 2 per device)."""
-    grid = ["grid.mud_friction=0.3,1.2", "grid.mud_start=-1000", "terrain.mud_end=1000",
+    grid = ["sim.backend=mjx",  # over processes: MJX (the C backend refuses several processes)
+            "grid.mud_friction=0.3,1.2", "grid.mud_start=-1000", "terrain.mud_end=1000",
             "grid.mud_critical_speed=0.3,0.55"]
     two = _launch("experiments.sweep", "--duration", "2", "--out", tmp_path / "two", *grid)
     for i, p in enumerate(two):
