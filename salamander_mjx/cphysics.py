@@ -189,8 +189,9 @@ class CPhysics:
         nu, R, rho, eps, w_in, phi_in, phase, amplitude, rate = (
             np.ascontiguousarray(_flat(x, lead)) for x in rest[len(_DERIVED_IN):])
         body, limb = np.empty((n_substeps, n, 6)), np.empty((n_substeps, n, 4))
-        hostlaws.cpg_substeps(nu, R, rho, eps, w_in, phi_in, phase, amplitude, rate, self.robot.sim_dt,
-                              self.cpg_integrator == "rk4", self.limb_gain, body, limb)
+        with self._lock:  # Numba's thread pool, like the batch, serves one caller at a time
+            hostlaws.cpg_substeps(nu, R, rho, eps, w_in, phi_in, phase, amplitude, rate, self.robot.sim_dt,
+                                  self.cpg_integrator == "rk4", self.limb_gain, body, limb)
         out = self._substep_loop(lead, n, tp_values, time, qpos, qvel, warm, userdata,
                                  rest[: len(_DERIVED_IN)], body, limb)
         state = (phase, amplitude, rate)
