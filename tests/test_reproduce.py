@@ -137,3 +137,22 @@ def test_render_one_frame_shows_robot_and_mud(small_cfg):
     assert brown.mean() > 0.02, "mud not visible"
     with pytest.raises(ValueError, match="qpos must be"):
         render.frames(cfg, q[:, :5], [0])
+
+
+def test_reproduce_sets_headless_gl_before_mujoco_is_imported():
+    """The command picks EGL before its own imports load mujoco: run without MUJOCO_GL in the
+    environment, its renderer works wherever one made with MUJOCO_GL=egl from the start does (the
+    rendered figures were skipped when the setting came after `experiments._setup`'s import)."""
+    probe = "from salamander_mjx import render; print(render.available())"
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    egl = {**env, "MUJOCO_GL": "egl"}
+    ref = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT, env=egl)
+    if ref.returncode != 0 or ref.stdout.strip().splitlines()[-1:] != ["None"]:
+        pytest.skip(f"no headless EGL here: {(ref.stdout + ref.stderr).strip()[-300:]}")
+    script = (
+        "from experiments import reproduce\n"
+        "try:\n    reproduce.main(['--episodes', '0'])\nexcept SystemExit:\n    pass\n" + probe
+    )
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, env=env)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.strip().splitlines()[-1] == "None", p.stdout[-500:]
