@@ -56,8 +56,13 @@ def settings(agent: str, cfg: Config, seed: int = 0) -> dict:
 
     _check_agent(agent)
     t, d, b = cfg.train, cfg.ddpg, cfg.brax
-    devices = jax.local_device_count()
+    # The C backend steps the whole batch on its own thread pool from one host callback; in Brax's
+    # pmap over several CPU devices the devices' callbacks deadlocked (SAC at 1024 envs on 2 devices:
+    # every thread idle, both callbacks waiting on their inputs' transfer to CPU device 0). One
+    # device, as `parallel.env_devices` gives the DDPG trainer.
+    devices = 1 if cfg.sim.backend == "c" else jax.local_device_count()
     common = dict(
+        max_devices_per_host=devices,
         num_timesteps=t.total_env_steps,
         num_envs=t.num_envs,
         episode_length=episode_steps(cfg),

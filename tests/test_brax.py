@@ -64,6 +64,18 @@ def test_brax_agents_settings_match_the_ddpg_budget():
         brax_agents.settings("td3", cfg)
 
 
+def test_brax_agents_run_the_c_backend_on_one_device():
+    """sim.backend=c: Brax's pmap gets one device (the C batch has its own threads; over several
+    devices the callbacks deadlocked); the MJX backend keeps every local device."""
+    from salamander_mjx import brax_agents
+
+    c, x = sm.load_config("default"), sm.load_config("default", ["sim.backend=mjx"])
+    for agent in ("ppo", "sac"):
+        assert brax_agents.settings(agent, c)["max_devices_per_host"] == 1
+        assert brax_agents.settings(agent, x)["max_devices_per_host"] == jax.local_device_count()
+    assert brax_agents.settings("ppo", c)["num_eval_envs"] == 1
+
+
 def test_brax_agents_settings_come_from_the_brax_section():
     from salamander_mjx import brax_agents
 
