@@ -88,6 +88,10 @@ def test_rerun_reuses_every_run_and_stage(compare_quick):
     assert p.returncode == 0, p.stderr[-3000:]
     after = json.loads((out / "comparison" / "comparison.json").read_text())
     assert after["table"] == before["table"] and after["stage_wall_s"] == before["stage_wall_s"]
+    # the header says how long the training step took: nothing was left to train on the re-run
+    assert after["train_wall_s"] < before["train_wall_s"] and after["train_wall_s"] < 30
+    md = (out / "comparison.md").read_text()
+    assert f"{after['train_wall_s'] / 60:.1f} min of it training the runs not found finished" in md
 
 
 def test_bad_input_is_refused_naming_it(tmp_path, cli):
