@@ -159,15 +159,37 @@ def run_figures(ev: dict, metrics: list[dict]) -> dict:
     }
 
 
-def row(name: str, runs: dict[int, dict]) -> dict:
+AGGREGATES = ("drive_mud_mean", "drive_ground_mean", "paper_ground_mean", "pretrained_mean",
+              "collapsed_seeds", "flagged_seeds")
+"""A row's figures over its seeds that a record of the row (`row(recorded=...)`) can supply where
+its runs' own figures are unknown (runs known only by their success, e.g. transcribed from a table)."""
+
+
+def _count(runs: dict[int, dict], seeds: list[int], test) -> int | None:
+    """How many seeds pass `test` (None when any seed's figure is unknown)."""
+    flags = [test(runs[k]) for k in seeds]
+    return None if any(f is None for f in flags) else int(sum(flags))
+
+
+def row(name: str, runs: dict[int, dict], recorded: dict | None = None) -> dict:
     """The table row of ablation `name` from {seed: run_figures(...)}: per-seed figures, the mean
     and range of the success rate, the mean s.e. of the mean over seeds (binomial), mud and ground
-    drive, and how many seeds collapsed or had their critic flagged."""
+    drive, and how many seeds collapsed or had their critic flagged.
+
+    A figure a run does not have is None (a run known only from a record of its success); the means
+    are over the seeds that have it, a count is None unless every seed has it. recorded: the row's
+    own figures over exactly these seeds ({"seeds": [...], "source": text, AGGREGATES...}); each
+    fills an aggregate that no seed's figures give, and `source` is kept as the row's "recorded"."""
     seeds = sorted(runs)
     s = np.array([runs[k]["success"] for k in seeds], float)
     se = np.array([runs[k]["se"] for k in seeds], float)
-    mean = lambda key: float(np.nanmean([np.nan if runs[k][key] is None else runs[k][key] for k in seeds]))  # noqa: E731
-    return {
+
+    def mean(key):
+        v = [np.nan if runs[k].get(key) is None else runs[k][key] for k in seeds]
+        v = [x for x in v if np.isfinite(x)]
+        return float(np.mean(v)) if v else float("nan")
+
+    out = {
         "name": name,
         "seeds": seeds,
         "per_seed": {str(k): runs[k] for k in seeds},
@@ -176,24 +198,40 @@ def row(name: str, runs: dict[int, dict]) -> dict:
         "success_max": float(s.max()) if len(s) else float("nan"),
         # the binomial s.e. of the mean over seeds (the seeds' own spread is min-max beside it)
         "success_mean_se": float(np.sqrt((se**2).sum()) / len(se)) if len(se) else float("nan"),
-        "drive_mud_mean": mean("drive_mud") if seeds else float("nan"),
-        "drive_ground_mean": mean("drive_ground") if seeds else float("nan"),
-        "paper_ground_mean": mean("paper_ground") if seeds else float("nan"),
-        "pretrained_mean": mean("pretrained") if seeds else float("nan"),
-        "collapsed_seeds": sum(runs[k]["collapsed"] for k in seeds),
-        "flagged_seeds": sum(runs[k]["critic_flagged_chunks"] > 0 for k in seeds),
+        "drive_mud_mean": mean("drive_mud"),
+        "drive_ground_mean": mean("drive_ground"),
+        "paper_ground_mean": mean("paper_ground"),
+        "pretrained_mean": mean("pretrained"),
+        "collapsed_seeds": _count(runs, seeds, lambda f: f.get("collapsed")),
+        "flagged_seeds": _count(
+            runs, seeds,
+            lambda f: None if f.get("critic_flagged_chunks") is None else f["critic_flagged_chunks"] > 0,
+        ),
     }
+    if recorded is not None and seeds and sorted(recorded.get("seeds", [])) == seeds:
+        for key in AGGREGATES:
+            v = out[key]
+            if (v is None or not np.isfinite(v)) and recorded.get(key) is not None:
+                out[key] = recorded[key]
+        out["recorded"] = recorded.get("source", "")
+    return out
 
 
 def _f2(x) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{x:.2f}"
 
 
+def _n(x) -> str:
+    return "-" if x is None else str(x)
+
+
 def markdown(rows: list[dict], seeds_wanted: int, commit: str, command: str, pending: list[str],
-             base: C.Config | None = None) -> str:
+             base: C.Config | None = None, notes: list[str] = (), book: str = "ablation.json") -> str:
     """docs/ablation.md: one line per row, its per-seed success with binomial s.e., the mean, the
     range, the difference from the default's mean, drives, collapses and critic flags. base: the
-    row `default`'s config (the default config with the command's overrides; default: none)."""
+    row `default`'s config (the default config with the command's overrides; default: none).
+    notes: paragraphs printed under the table (where figures of runs not found came from).
+    book: the record of every run's figures and commit, named in the header."""
     ref = next((r for r in rows if r["name"] == DEFAULT and r["seeds"]), None)
     base = base or C.load_config("default")
     t = base.train
@@ -202,7 +240,7 @@ def markdown(rows: list[dict], seeds_wanted: int, commit: str, command: str, pen
         "",
         f"Generated by `{command}` (`salamander_mjx/ablation.py`, `experiments/ablate.py`); the runs",
         f"finished at commit {commit} or earlier with the same training arithmetic (each run's commit is",
-        f"in the ablation's `ablation.json`). Each row is the default config (course v3, sim.backend="
+        f"in `{book}`, beside this page). Each row is the default config (course v3, sim.backend="
         f"{base.sim.backend}, {t.num_envs} envs x {t.total_env_steps // t.num_envs}",
         "env steps) with one difference set to the paper's value (configs/paper.yaml); everything else",
         f"stays the default. {seeds_wanted} seeds per row, each evaluated on {t.eval_episodes} paired",
@@ -237,11 +275,13 @@ def markdown(rows: list[dict], seeds_wanted: int, commit: str, command: str, pen
             f"| {r['name']}{part} | {d} | {p} | {per} |"
             f" {_f2(r['success_mean'])} ({_f2(r['success_mean_se'])})"
             f" | {_f2(r['success_min'])}-{_f2(r['success_max'])} | {delta} |"
-            f" {_f2(r['drive_mud_mean'])} ({_f2(r['drive_ground_mean'])}) | {r['collapsed_seeds']}/{n}"
-            f" | {r['flagged_seeds']}/{n} |"
+            f" {_f2(r['drive_mud_mean'])} ({_f2(r['drive_ground_mean'])}) | {_n(r['collapsed_seeds'])}/{n}"
+            f" | {_n(r['flagged_seeds'])}/{n} |"
         )
     if pending:
         lines += ["", f"Not finished when this page was written: {', '.join(pending)}."]
+    for note in notes:
+        lines += ["", note]
     lines += [
         "",
         "PAPER_GROUND (Table 1's ground gait held fixed) and the pre-trained actor on the same starts,",

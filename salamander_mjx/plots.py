@@ -724,11 +724,13 @@ def compare_curves(curves: dict, labels: dict, fixed_rows: list, target: float):
 def ablation_rows(rows: list[dict]):
     """The ablation (`ablation.row` dicts): success per seed (points, 1 binomial s.e.) and the
     mean over the seeds (bar) per row; the mean mud and ground drive per seed beside Table 1's
-    2.49 and 3.01. A row with no finished seed is an empty slot."""
+    2.49 and 3.01 (hollow: the row's mean drive, where its seeds' own are not recorded). A row
+    with no finished seed is an empty slot."""
     plt = _plt()
     names = [r["name"] for r in rows]
     x = np.arange(len(rows))
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(max(8, 1.1 * len(rows) + 4), 4.2))
+    labelled = False  # the legend's entries: on the first row with finished seeds
     for i, r in enumerate(rows):
         per = [r["per_seed"][str(s)] for s in r["seeds"]]
         if not per:
@@ -737,10 +739,15 @@ def ablation_rows(rows: list[dict]):
         off = np.linspace(-0.15, 0.15, len(per)) if len(per) > 1 else np.zeros(1)
         ax.errorbar(i + off, [p["success"] for p in per], yerr=[p["se"] for p in per], fmt="o",
                     color="tab:blue", ms=4, capsize=2)
-        bx.plot(i + off, [p["drive_mud"] for p in per], "o", color="saddlebrown", ms=4,
-                label="mud" if i == 0 else None)
-        bx.plot(i + off, [p["drive_ground"] for p in per], "s", color="tab:green", ms=4,
-                label="firm ground" if i == 0 else None)
+        for key, marker, color, label in (("drive_mud", "o", "saddlebrown", "mud"),
+                                          ("drive_ground", "s", "tab:green", "firm ground")):
+            v = np.array([np.nan if p.get(key) is None else p[key] for p in per], float)
+            bx.plot(i + off, v, marker, color=color, ms=4, label=None if labelled else label)
+            mean = r.get(f"{key}_mean")
+            if np.isnan(v).all() and mean is not None and np.isfinite(mean):
+                # runs known only from a record of the row: its mean over the seeds, hollow
+                bx.plot(i, mean, marker, color=color, ms=6, mfc="none")
+        labelled = True
     for a in (ax, bx):
         a.set_xlim(-0.5, len(rows) - 0.5)
     ax.set_xticks(x, names, rotation=35, ha="right")
@@ -753,6 +760,7 @@ def ablation_rows(rows: list[dict]):
     bx.set_xticks(x, names, rotation=35, ha="right")
     bx.set_ylabel("mean drive of the final policy")
     bx.set_title("drive per seed")
-    bx.legend(fontsize=8)
+    if labelled:
+        bx.legend(fontsize=8)
     fig.tight_layout()
     return fig

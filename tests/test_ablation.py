@@ -4,6 +4,7 @@ configs/paper.yaml's; the table reads runs as they are; bad rows are refused in 
 
 import json
 
+import numpy as np
 import pytest
 
 from salamander_mjx import ablation
@@ -89,9 +90,76 @@ def test_report_only_reads_runs_and_writes_the_table(tmp_path):
     rc = ablate.main(["--out", str(tmp_path / "runs"), "--doc", str(doc), "--seeds", "0", "--report-only"])
     assert rc == 0
     assert "| default | | | 0: 0.90 (0.03) |" in doc.read_text().replace("|  |  |", "| | |")
-    data = json.loads((tmp_path / "runs" / "ablation.json").read_text())
+    data = json.loads((tmp_path / "ablation.json").read_text())  # the book, beside the table
     assert data["rows"][0]["success_mean"] == 0.9 and data["rows"][1]["seeds"] == []
+    rec = data["runs"]["default/seed-0"]
+    assert rec["figures"]["success"] == 0.9 and rec["config"]["seed"] == 0 and rec["commit"] == "unknown"
     assert (tmp_path / "ablation.png").stat().st_size > 0 and "](ablation.png)" in doc.read_text()
+
+
+def _record(name, seed, success, **config_overrides):
+    figures = ablation.run_figures(_eval(success, 2.0), [{"curve_success_rate": success}])
+    cfg = ablation.config_for(name, [f"{k}={v}" for k, v in config_overrides.items()], seed)
+    return {"figures": figures, "config": C.core_dict(cfg), "commit": "abc1234", "source": "a test"}
+
+
+def test_a_recorded_run_without_its_directory_stays_in_the_table_and_is_not_trained(tmp_path, capsys):
+    """The book beside the table keeps what the run directories held: a new checkout (no runs/)
+    rewrites the same table and does not train the recorded runs again; a run directory supersedes
+    its record; a record made with another config is refused, not read."""
+    from experiments import ablate
+    from salamander_mjx.rundir import RunDir
+
+    doc, out = tmp_path / "ablation.md", tmp_path / "runs"
+    book = {"runs": {"default/seed-0": _record("default", 0, 0.75),
+                     "gamma/seed-0": _record("gamma", 0, 0.25)}}
+    (tmp_path / "ablation.json").write_text(json.dumps(book))
+    args = ["--out", str(out), "--doc", str(doc), "--seeds", "0", "--rows", "default,gamma"]
+    assert ablate.main([*args, "--report-only"]) == 0
+    text = doc.read_text()
+    assert "0: 0.75 (0.04)" in text and "0: 0.25 (0.04)" in text and "-0.50" in text
+    assert "Not finished" not in text
+    # training the same rows: every run is recorded, so nothing is trained and nothing is made
+    assert ablate.main([*args, "--no-progress"]) == 0
+    said = capsys.readouterr().out
+    assert "default seed 0: recorded in" in said and "(commit abc1234), reused" in said
+    assert not out.exists()
+    # a run directory supersedes its record (and is recorded in its place)
+    run = RunDir(out / "gamma" / "seed-0")
+    run.create(C.to_dict(ablation.config_for("gamma", (), 0)))
+    run.save_eval(_eval(0.5, 2.0))
+    assert ablate.main([*args, "--report-only"]) == 0
+    assert "0: 0.50 (0.04)" in doc.read_text()
+    data = json.loads((tmp_path / "ablation.json").read_text())
+    assert data["runs"]["gamma/seed-0"]["figures"]["success"] == 0.5
+    assert data["runs"]["gamma/seed-0"]["commit"] == "abc1234"  # the record's commit is kept
+    # another config: left out of the table (said under it), and refused by a training command
+    book = json.loads((tmp_path / "ablation.json").read_text())
+    book["runs"]["default/seed-0"] = _record("default", 0, 0.75, **{"ddpg.tau": 0.01})
+    (tmp_path / "ablation.json").write_text(json.dumps(book))
+    assert ablate.main([*args, "--report-only"]) == 0
+    text = doc.read_text()
+    assert "default (seed 0)" in text and "with another config than this command's" in text
+    assert ablate.main([*args, "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "default seed 0 is recorded in" in err and "ddpg.tau: 0.01 in the record, 0.005 asked for" in err
+
+
+def test_a_row_known_only_by_success_takes_its_recorded_row_figures():
+    """Runs known by their success alone (figures None) count in the success columns; the row's
+    drives and counts come from its record over exactly those seeds, else they are unknown ("-")."""
+    bare = {k: None for k in ablation.run_figures(_eval(1.0, 2.0), [])}
+    runs = {s: {**bare, "success": v, "se": 0.0, "episodes": 128} for s, v in ((0, 1.0), (1, 0.5))}
+    r = ablation.row("noise", runs)
+    assert r["success_mean"] == 0.75 and r["collapsed_seeds"] is None and np.isnan(r["drive_mud_mean"])
+    text = ablation.markdown([r], 2, "abc", "cmd", [])
+    line = next(x for x in text.splitlines() if x.startswith("| noise"))
+    assert line.endswith("| - (-) | -/2 | -/2 |")
+    rec = {"seeds": [0, 1], "source": "a table", "drive_mud_mean": 3.6, "drive_ground_mean": 3.2,
+           "paper_ground_mean": 0.0, "pretrained_mean": 0.0, "collapsed_seeds": 1, "flagged_seeds": 0}
+    r = ablation.row("noise", runs, rec)
+    assert r["drive_mud_mean"] == 3.6 and r["collapsed_seeds"] == 1 and r["recorded"] == "a table"
+    assert ablation.row("noise", {0: runs[0]}, rec)["collapsed_seeds"] is None  # other seeds: not used
 
 
 def test_bad_rows_or_seeds_get_one_error_line(capsys):
