@@ -101,8 +101,11 @@ def report(out: pathlib.Path, doc: pathlib.Path, rows: list[str], seeds: list[in
 
     path = _book_path(doc, book)
     data = _load_book(path)
-    legacy = out / "ablation.json"  # where the book was kept before it moved beside the table
-    old_commits = dict((load_json(legacy) or {}).get("commits", {})) if legacy.is_file() else {}
+    # the commits of runs under `out` another book knows: out/ablation.json (where the book was
+    # kept before it moved beside the table, or the book of a table written beside the runs)
+    other = (load_json(out / "ablation.json") or {}) if (out / "ablation.json").is_file() else {}
+    old_commits = dict(other.get("commits", {}))
+    old_commits.update({k: v.get("commit") for k, v in other.get("runs", {}).items() if v.get("commit")})
     old_commits.update(data.pop("commits", {}))  # the book's own, before records held them
     table, pending, mismatched = [], [], []
     for name in rows:
@@ -115,7 +118,10 @@ def report(out: pathlib.Path, doc: pathlib.Path, rows: list[str], seeds: list[in
             rec = data["runs"].get(key)
             if ev is not None:
                 runs[s] = ablation.run_figures(ev, run.metrics())
-                commit = (trained or {}).get(key) or (rec or {}).get("commit") or old_commits.get(key)
+                # a record made from a run directory knows its commit (not one transcribed from a table)
+                from_run = rec is not None and rec.get("source", "").startswith("run directory")
+                known = rec.get("commit") if from_run and rec.get("commit") != "unknown" else None
+                commit = (trained or {}).get(key) or known or old_commits.get(key)
                 data["runs"][key] = {
                     "figures": runs[s], "config": C.core_dict(C.from_dict(run.config())),
                     "commit": commit or "unknown", "source": f"run directory {run.path}",
