@@ -100,7 +100,8 @@ def test_report_only_reads_runs_and_writes_the_table(tmp_path):
 def _record(name, seed, success, **config_overrides):
     figures = ablation.run_figures(_eval(success, 2.0), [{"curve_success_rate": success}])
     cfg = ablation.config_for(name, [f"{k}={v}" for k, v in config_overrides.items()], seed)
-    return {"figures": figures, "config": C.core_dict(cfg), "commit": "abc1234", "source": "run directory elsewhere"}
+    return {"figures": figures, "config": C.core_dict(cfg), "commit": "abc1234",
+            "source": "run directory elsewhere"}
 
 
 def test_a_recorded_run_without_its_directory_stays_in_the_table_and_is_not_trained(tmp_path, capsys):
