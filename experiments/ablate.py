@@ -99,6 +99,7 @@ def report(out: pathlib.Path, doc: pathlib.Path, rows: list[str], seeds: list[in
     from salamander_mjx import config as C
     from salamander_mjx.rundir import RunDir, load_json, save_json
 
+    head = _commit()  # before the book and the table are written (they are tracked files)
     path = _book_path(doc, book)
     data = _load_book(path)
     # the commits of runs under `out` another book knows: out/ablation.json (where the book was
@@ -147,7 +148,6 @@ def report(out: pathlib.Path, doc: pathlib.Path, rows: list[str], seeds: list[in
         "where the run directories are not.",
     )
     save_json(path, data)
-    head = _commit()
     doc.parent.mkdir(parents=True, exist_ok=True)
     base = ablation.config_for(ablation.DEFAULT, overrides)
     doc.write_text(ablation.markdown(table, len(seeds), head, command, pending, base, notes, path.name))
