@@ -759,7 +759,7 @@ def ablation_rows(rows: list[dict]):
         bx.text(len(rows) - 0.5, level, label, fontsize=7, va="bottom", ha="right", color="gray")
     bx.set_xticks(x, names, rotation=35, ha="right")
     bx.set_ylabel("mean drive of the final policy")
-    bx.set_title("drive per seed")
+    bx.set_title("drive per seed (hollow: the row mean, where its seeds' are not recorded)", fontsize=10)
     if labelled:
         bx.legend(fontsize=8)
     fig.tight_layout()
