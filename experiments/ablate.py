@@ -107,7 +107,7 @@ def report(out: pathlib.Path, doc: pathlib.Path, rows: list[str], seeds: list[in
     other = (load_json(out / "ablation.json") or {}) if (out / "ablation.json").is_file() else {}
     old_commits = dict(other.get("commits", {}))
     old_commits.update({k: v.get("commit") for k, v in other.get("runs", {}).items() if v.get("commit")})
-    old_commits.update(data.pop("commits", {}))  # the book's own, before records held them
+    old_commits.update(data.get("commits", {}))  # the book's own, before records held them (kept)
     table, pending, mismatched = [], [], []
     for name in rows:
         runs, missing = {}, []
