@@ -172,3 +172,21 @@ def test_bad_rows_or_seeds_get_one_error_line(capsys):
     assert len(err.strip().splitlines()) == 1
     assert ablate.main(["--seeds", "0,0", "--report-only"]) == 2
     assert "expected distinct items" in capsys.readouterr().err
+
+
+def test_commits_of_runs_in_an_older_book_are_kept_until_their_rows_are_reported(tmp_path):
+    """An ablation.json of the older layout (a "commits" map beside the runs) names the commit of
+    each run; a table of some rows keeps the map, and a later table of the other rows uses it."""
+    from experiments import ablate
+    from salamander_mjx.rundir import RunDir
+
+    out, doc = tmp_path / "runs", tmp_path / "ablation.md"
+    run = RunDir(out / "gamma" / "seed-0")
+    run.create(C.to_dict(ablation.config_for("gamma", (), 0)))
+    run.save_eval(_eval(0.5, 2.0))
+    (out / "ablation.json").write_text(json.dumps({"commits": {"gamma/seed-0": "def5678"}}))
+    base = ["--out", str(out), "--seeds", "0", "--report-only"]
+    assert ablate.main([*base, "--doc", str(out / "ablation.md"), "--rows", "default"]) == 0
+    assert json.loads((out / "ablation.json").read_text())["commits"] == {"gamma/seed-0": "def5678"}
+    assert ablate.main([*base, "--doc", str(doc), "--rows", "gamma"]) == 0
+    assert json.loads((tmp_path / "ablation.json").read_text())["runs"]["gamma/seed-0"]["commit"] == "def5678"
