@@ -7,7 +7,6 @@ import pytest
 
 import salamander_mjx as sm
 from salamander_mjx import analysis, cpg, policy
-from tests.conftest import SMALL
 
 
 @pytest.fixture(scope="module")
@@ -15,8 +14,7 @@ def weak_limbs():
     # 0.1 s steps, 3 s rollouts; limb servos far too weak for their setpoints: they sit at the limit.
     # The default's reset noise (not SMALL's one deterministic start): 4 starts that differ, so the
     # figures below are a spread over starts, not one chaotic trajectory.
-    backend = [o for o in SMALL if o.startswith("sim.backend=")]
-    cfg = sm.load_config("default", [*backend, "sim.ctrl_dt=0.1", "robot.limb_torque=0.05"])
+    cfg = sm.load_config("default", ["sim.backend=mjx", "sim.ctrl_dt=0.1", "robot.limb_torque=0.05"])
     gaits = [policy.fixed(cpg.PAPER_GROUND), policy.fixed(policy.with_drive(cpg.PAPER_GROUND, 2.0))]
     keys = jax.random.split(jax.random.PRNGKey(0), 4)
     return cfg, gaits, keys
